@@ -1,0 +1,16 @@
+"""Robot descriptions of concentric tube robots: schema, loader with validation, joint constraints."""
+
+from .loader import RobotDescriptionError, list_robots, load_robot, robot_from_dict
+from .robot import AxisMap, Calibration, JointLimits, Robot, Tube
+
+__all__ = [
+    "AxisMap",
+    "Calibration",
+    "JointLimits",
+    "Robot",
+    "RobotDescriptionError",
+    "Tube",
+    "list_robots",
+    "load_robot",
+    "robot_from_dict",
+]

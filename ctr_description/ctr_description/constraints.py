@@ -1,0 +1,195 @@
+"""Joint-space constraints of a CTR: feasibility, projection onto the feasible set, uniform sampling.
+
+With exposed lengths l_i = L_i + beta_i (tubes inner -> outer) the translational set is
+    lo_i <= l_i <= hi_i                                   (travel limits; beta_i <= 0, l_i >= 0)
+    min_tip_gap <= l_i - l_{i+1} <= L_i - L_{i+1} - min_carriage_gap
+which is thesis eq. 3.1 (beta_1 <= ... <= beta_n <= 0, 0 < l_n < ... < l_1) generalised to n tubes
+with the rig's limits. Rotations are independent: each is either unbounded or clipped to [min, max].
+All functions take q of shape (..., 2n) in SI, ordered [beta_1..beta_n, alpha_1..alpha_n].
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numba as nb
+import numpy as np
+
+from .robot import Robot
+
+FEASIBILITY_TOL = 1e-9  # m / rad: slack of is_feasible for floating-point round-off
+
+
+@lru_cache(maxsize=128)
+def translation_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, dmin, dmax): tightened exposed-length bounds and tip-difference bounds.
+
+    lo/hi are the exact ranges of each l_i over the feasible set (bound propagation along the
+    chain), so a tube-by-tube clip from the outermost inward always stays feasible.
+    Raises ValueError when the feasible set is empty.
+    """
+    lengths = robot.lengths
+    lo = np.array([a for a, _ in robot.limits.exposed_length], dtype=float)
+    hi = np.array([b for _, b in robot.limits.exposed_length], dtype=float)
+    lo = np.maximum(lo, 0.0)
+    hi = np.minimum(hi, lengths)
+    dmin = np.full(robot.n_tubes - 1, robot.limits.min_tip_gap)
+    dmax = lengths[:-1] - lengths[1:] - robot.limits.min_carriage_gap
+    n = robot.n_tubes
+    for i in range(n - 2, -1, -1):  # outer -> inner
+        lo[i] = max(lo[i], lo[i + 1] + dmin[i])
+        hi[i] = min(hi[i], hi[i + 1] + dmax[i])
+    for i in range(n - 1):  # inner -> outer
+        lo[i + 1] = max(lo[i + 1], lo[i] - dmax[i])
+        hi[i + 1] = min(hi[i + 1], hi[i] - dmin[i])
+    if np.any(lo > hi) or np.any(dmin > dmax):
+        raise ValueError(
+            f"robot '{robot.name}': the joint constraints admit no configuration "
+            f"(exposed-length bounds after propagation lo={lo.tolist()} hi={hi.tolist()})"
+        )
+    return lo, hi, dmin, dmax
+
+
+def _rotation_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.array([-np.inf if r is None else r[0] for r in robot.limits.rotation])
+    hi = np.array([np.inf if r is None else r[1] for r in robot.limits.rotation])
+    return lo, hi
+
+
+def _split(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1] != robot.n_joints:
+        raise ValueError(f"q must have last dimension {robot.n_joints} (2 x {robot.n_tubes} tubes), got {q.shape}")
+    n = robot.n_tubes
+    return q[..., :n], q[..., n:]
+
+
+def is_feasible(robot: Robot, q: np.ndarray, tol: float = FEASIBILITY_TOL) -> np.ndarray | bool:
+    """True where q satisfies every joint constraint (within `tol`); NaN/inf is infeasible."""
+    beta, alpha = _split(robot, q)
+    lo, hi, dmin, dmax = translation_bounds(robot)
+    ell = beta + robot.lengths
+    rlo, rhi = _rotation_bounds(robot)
+    d = ell[..., :-1] - ell[..., 1:]
+    ok = (
+        np.all(np.isfinite(beta), axis=-1)
+        & np.all(np.isfinite(alpha), axis=-1)
+        & np.all(ell >= lo - tol, axis=-1)
+        & np.all(ell <= hi + tol, axis=-1)
+        & np.all(d >= dmin - tol, axis=-1)
+        & np.all(d <= dmax + tol, axis=-1)
+        & np.all(alpha >= rlo - tol, axis=-1)
+        & np.all(alpha <= rhi + tol, axis=-1)
+    )
+    return bool(ok) if np.ndim(ok) == 0 else ok
+
+
+@nb.njit(cache=True)
+def _project_ell(ell, lo, hi, dmin, dmax, iters, tol):  # pragma: no cover - numba
+    """Euclidean projection of each row of ell onto the chain polytope (Dykstra), then a repair pass."""
+    m, n = ell.shape
+    out = np.empty_like(ell)
+    x = np.empty(n)
+    p = np.empty(n)
+    r = np.empty(n)
+    s = np.empty(n)
+    y = np.empty(n)
+    for k in range(m):
+        for i in range(n):
+            x[i] = ell[k, i]
+            p[i] = 0.0
+            r[i] = 0.0
+            s[i] = 0.0
+        for _ in range(iters):
+            change = 0.0
+            # set 1: box
+            for i in range(n):
+                y[i] = x[i] + p[i]
+                v = min(max(y[i], lo[i]), hi[i])
+                p[i] = y[i] - v
+                change += abs(v - x[i])
+                x[i] = v
+            # sets 2 and 3: slabs on disjoint pairs (0,1),(2,3).. then (1,2),(3,4)..
+            for parity in range(2):
+                inc = r if parity == 0 else s
+                for i in range(n):
+                    y[i] = x[i] + inc[i]
+                for i in range(parity, n - 1, 2):
+                    d = y[i] - y[i + 1]
+                    dc = min(max(d, dmin[i]), dmax[i])
+                    h = 0.5 * (dc - d)
+                    a = y[i] + h
+                    b = y[i + 1] - h
+                    inc[i] = y[i] - a
+                    inc[i + 1] = y[i + 1] - b
+                    change += abs(a - x[i]) + abs(b - x[i + 1])
+                    x[i] = a
+                    x[i + 1] = b
+            if change < tol:
+                break
+        # repair: exact feasibility by clipping outer -> inner within the tightened bounds
+        x[n - 1] = min(max(x[n - 1], lo[n - 1]), hi[n - 1])
+        for i in range(n - 2, -1, -1):
+            a = max(lo[i], x[i + 1] + dmin[i])
+            b = min(hi[i], x[i + 1] + dmax[i])
+            x[i] = min(max(x[i], a), b)
+        for i in range(n):
+            out[k, i] = x[i]
+    return out
+
+
+def project(robot: Robot, q: np.ndarray, iters: int = 2000) -> np.ndarray:
+    """Nearest feasible q in the Euclidean metric on (beta, alpha) separately.
+
+    Translations and rotations are constrained independently, so this is the Euclidean nearest
+    point in q (any relative scaling of metres and radians gives the same answer). Translations:
+    exact projection onto the chain polytope by Dykstra's algorithm, finished by a clip that makes
+    the result feasible to round-off. Rotations: clipped to their limits; unbounded ones untouched
+    (not wrapped: on a stepper a wrap would be a real motion). NaN/inf inputs raise ValueError.
+    """
+    q = np.asarray(q, dtype=float)
+    beta, alpha = _split(robot, q)
+    if not np.all(np.isfinite(q)):
+        raise ValueError("project: q contains NaN or inf; there is no nearest feasible point")
+    lo, hi, dmin, dmax = translation_bounds(robot)
+    shape = beta.shape
+    ell = np.ascontiguousarray((beta + robot.lengths).reshape(-1, robot.n_tubes))
+    ell = _project_ell(ell, lo, hi, dmin, dmax, iters, 1e-15)
+    rlo, rhi = _rotation_bounds(robot)
+    alpha_p = np.clip(alpha, rlo, rhi)
+    return np.concatenate([ell.reshape(shape) - robot.lengths, alpha_p], axis=-1)
+
+
+def sample(robot: Robot, n: int | tuple[int, ...], rng: np.random.Generator | None = None) -> np.ndarray:
+    """n configurations drawn uniformly from the feasible joint set.
+
+    Translations: uniform in the tightened bounding box of the exposed lengths, rejecting the
+    (few, thanks to the tightening) that break the chain constraints; batches are oversampled by
+    the running acceptance rate so rejection never loops long. Unbounded rotations: uniform on
+    [-pi, pi); bounded ones uniform on their range.
+    """
+    rng = np.random.default_rng() if rng is None else rng
+    shape = (n,) if isinstance(n, (int, np.integer)) else tuple(n)
+    total = int(np.prod(shape))
+    lo, hi, dmin, dmax = translation_bounds(robot)
+    nt = robot.n_tubes
+    kept: list[np.ndarray] = []
+    have = 0
+    accept = 1.0
+    while have < total:
+        want = total - have
+        m = int(min(max(want / max(accept, 1e-3) * 1.2 + 16, 16), 10_000_000))
+        ell = lo + (hi - lo) * rng.random((m, nt))
+        d = ell[:, :-1] - ell[:, 1:]
+        ok = np.all((d >= dmin) & (d <= dmax), axis=1)
+        accept = max(ok.mean(), 1e-4)
+        good = ell[ok][:want]
+        kept.append(good)
+        have += len(good)
+    ell = np.concatenate(kept)[:total]
+    rlo, rhi = _rotation_bounds(robot)
+    rlo = np.where(np.isfinite(rlo), rlo, -np.pi)
+    rhi = np.where(np.isfinite(rhi), rhi, np.pi)
+    alpha = rlo + (rhi - rlo) * rng.random((total, nt))
+    q = np.concatenate([ell - robot.lengths, alpha], axis=1)
+    return q.reshape(*shape, 2 * nt)

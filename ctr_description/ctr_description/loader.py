@@ -1,0 +1,315 @@
+"""Load and validate robot description YAML files (built-in names or user paths)."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .robot import AxisMap, Calibration, JointLimits, Robot, Tube
+
+# Plausible SI ranges; values outside them are almost always a unit mistake (mm, GPa, 1/mm).
+_RANGES = {
+    "length": (1e-3, 5.0, "m (a value in mm?)"),
+    "curved_length": (0.0, 5.0, "m (a value in mm?)"),
+    "inner_diameter": (0.0, 0.05, "m (a value in mm?)"),
+    "outer_diameter": (1e-5, 0.05, "m (a value in mm?)"),
+    "youngs_modulus": (1e8, 1e12, "Pa (a value in GPa?)"),
+    "shear_modulus": (1e8, 1e12, "Pa (a value in GPa?)"),
+    "precurvature": (0.0, 2000.0, "1/m"),
+}
+_TUBE_FIELDS = tuple(_RANGES)
+_CAL_PER_TUBE = (
+    "home_offset",
+    "max_retraction",
+    "steps_per_metre",
+    "steps_per_radian",
+    "max_translation_speed",
+    "max_rotation_speed",
+    "translation_acceleration",
+    "rotation_acceleration",
+)
+_LENGTH_SCALE_LIMIT = 5.0  # m; exposed lengths, offsets and gaps beyond this are unit mistakes
+
+
+class RobotDescriptionError(ValueError):
+    """A robot description is invalid; the message lists every offending field, value and rule."""
+
+    def __init__(self, source: str, problems: list[str]):
+        self.source = source
+        self.problems = problems
+        lines = "\n  - ".join(problems)
+        super().__init__(f"invalid robot description {source}:\n  - {lines}")
+
+
+def list_robots() -> list[str]:
+    """Names of the built-in robot descriptions."""
+    root = resources.files("ctr_description") / "robots"
+    return sorted(p.name[: -len(".yaml")] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load a built-in robot by name, or any YAML file by path, validating every field."""
+    text, source = _read(name_or_path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise RobotDescriptionError(source, [f"not valid YAML: {exc}"]) from None
+    return robot_from_dict(data, source)
+
+
+def _read(name_or_path: str | Path) -> tuple[str, str]:
+    s = str(name_or_path)
+    if s in list_robots():
+        path = resources.files("ctr_description") / "robots" / f"{s}.yaml"
+        return path.read_text(), f"'{s}' (built-in)"
+    p = Path(s).expanduser()
+    if not p.is_file():
+        raise RobotDescriptionError(
+            repr(s), [f"no built-in robot of that name ({', '.join(list_robots())}) and no such file"]
+        )
+    return p.read_text(), str(p)
+
+
+class _Checker:
+    def __init__(self) -> None:
+        self.problems: list[str] = []
+
+    def fail(self, fld: str, value: Any, rule: str) -> None:
+        self.problems.append(f"{fld} = {value!r}: {rule}")
+
+    def number(self, d: dict, key: str, fld: str, lo: float | None = None, hi: float | None = None,
+               unit: str = "", required: bool = True, default: float | None = None) -> float | None:
+        if key not in d or d[key] is None:
+            if required:
+                self.problems.append(f"{fld}: missing (required{', ' + unit if unit else ''})")
+            return default
+        v = d[key]
+        if isinstance(v, str):
+            hint = ""
+            try:
+                float(v)
+                hint = " (YAML reads 7.5e10 as text: write 7.5e+10)"
+            except ValueError:
+                pass
+            self.fail(fld, v, "must be a finite number, got a string" + hint)
+            return default
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(fld, v, "must be a finite number")
+            return default
+        v = float(v)
+        if lo is not None and v < lo:
+            self.fail(fld, v, f"must be >= {lo:g} {unit}".rstrip())
+        if hi is not None and v > hi:
+            self.fail(fld, v, f"must be <= {hi:g} {unit}".rstrip())
+        return v
+
+    def per_tube(self, d: dict, key: str, fld: str, n: int, positive: bool = False,
+                 hi: float | None = None, unit: str = "") -> tuple[float, ...] | None:
+        v = d.get(key)
+        if v is None:
+            self.problems.append(f"{fld}: missing (a list of {n} numbers, inner -> outer)")
+            return None
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(fld, v, f"must be a list of {n} numbers (one per tube, inner -> outer)")
+            return None
+        out = []
+        for i, x in enumerate(v):
+            num = self.number({key: x}, key, f"{fld}[{i}]", lo=None, hi=hi, unit=unit)
+            if num is None:
+                return None
+            if positive and num <= 0:
+                self.fail(f"{fld}[{i}]", num, "must be > 0")
+            elif not positive and num < 0:
+                self.fail(f"{fld}[{i}]", num, "must be >= 0")
+            out.append(num)
+        return tuple(out)
+
+
+def robot_from_dict(data: Any, source: str = "<dict>") -> Robot:
+    """Validate a parsed description and build the Robot; raises RobotDescriptionError."""
+    c = _Checker()
+    if not isinstance(data, dict):
+        raise RobotDescriptionError(source, [f"top level must be a mapping, got {type(data).__name__}"])
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        c.fail("name", name, "must be a non-empty string")
+    tubes = _tubes(c, data.get("tubes"))
+    if c.problems or not tubes:
+        raise RobotDescriptionError(source, c.problems or ["tubes: no tubes"])
+    limits = _limits(c, data.get("joint_limits"), tubes)
+    calibration = _calibration(c, data.get("calibration"), tubes, limits)
+    rcm = data.get("rcm")
+    if rcm is not None and not isinstance(rcm, dict):
+        c.fail("rcm", rcm, "must be null or a mapping (remote-centre-of-motion base parameters)")
+    unknown = set(data) - {"name", "description", "tubes", "joint_limits", "calibration", "rcm"}
+    for k in sorted(unknown):
+        c.fail(k, data[k], "unknown top-level field")
+    if c.problems:
+        raise RobotDescriptionError(source, c.problems)
+    robot = Robot(name=name, tubes=tubes, limits=limits, calibration=calibration, rcm=rcm,
+                  description=str(data.get("description") or "").strip(), source=source)
+    from .constraints import translation_bounds  # local: constraints imports robot, not the loader
+
+    try:
+        translation_bounds(robot)
+    except ValueError as exc:
+        raise RobotDescriptionError(source, [f"joint_limits: {exc}"]) from None
+    return robot
+
+
+def _tubes(c: _Checker, raw: Any) -> tuple[Tube, ...]:
+    if not isinstance(raw, list) or not raw:
+        c.fail("tubes", raw, "must be a non-empty list of tubes, inner -> outer")
+        return ()
+    if len(raw) > 10:
+        c.fail("tubes", f"{len(raw)} tubes", "at most 10 tubes are supported")
+    tubes = []
+    for i, t in enumerate(raw):
+        fld = f"tubes[{i}]"
+        if not isinstance(t, dict):
+            c.fail(fld, t, "must be a mapping")
+            continue
+        vals = {}
+        for key in _TUBE_FIELDS:
+            lo, hi, unit = _RANGES[key]
+            vals[key] = c.number(t, key, f"{fld}.{key}", unit=unit)
+            v = vals[key]
+            if v is None:
+                continue
+            if key in ("youngs_modulus", "shear_modulus", "outer_diameter", "length") and v <= 0:
+                c.fail(f"{fld}.{key}", v, "must be > 0")
+            elif v < 0:
+                c.fail(f"{fld}.{key}", v, "must be >= 0")
+            elif not (lo <= v <= hi):
+                c.fail(f"{fld}.{key}", v, f"must lie in [{lo:g}, {hi:g}] {unit}")
+        for k in sorted(set(t) - set(_TUBE_FIELDS) - {"name"}):
+            c.fail(f"{fld}.{k}", t[k], "unknown tube field")
+        if any(v is None for v in vals.values()):
+            continue
+        if vals["inner_diameter"] >= vals["outer_diameter"]:
+            c.fail(f"{fld}.inner_diameter", vals["inner_diameter"],
+                   f"must be < outer_diameter ({vals['outer_diameter']:g} m)")
+        if vals["curved_length"] > vals["length"]:
+            c.fail(f"{fld}.curved_length", vals["curved_length"], f"must be <= length ({vals['length']:g} m)")
+        tubes.append(Tube(name=str(t.get("name", f"tube{i + 1}")), **vals))
+    if len(tubes) != len(raw):
+        return ()
+    for i in range(len(tubes) - 1):
+        a, b = tubes[i], tubes[i + 1]
+        if a.outer_diameter >= b.inner_diameter:
+            c.fail(f"tubes[{i}].outer_diameter", a.outer_diameter,
+                   f"tubes do not nest: must be < tubes[{i + 1}].inner_diameter ({b.inner_diameter:g} m); "
+                   "tubes are listed inner -> outer")
+        if a.length <= b.length:
+            c.fail(f"tubes[{i}].length", a.length,
+                   f"inner tubes must be longer: must be > tubes[{i + 1}].length ({b.length:g} m)")
+    return tuple(tubes)
+
+
+def _limits(c: _Checker, raw: Any, tubes: tuple[Tube, ...]) -> JointLimits:
+    n = len(tubes)
+    full = JointLimits(tuple((0.0, t.length) for t in tubes), (None,) * n)
+    if raw is None:
+        return full
+    if not isinstance(raw, dict):
+        c.fail("joint_limits", raw, "must be a mapping")
+        return full
+    exposed = []
+    ex = raw.get("exposed_length")
+    if ex is None:
+        exposed = list(full.exposed_length)
+    elif not isinstance(ex, list) or len(ex) != n:
+        c.fail("joint_limits.exposed_length", ex, f"must be a list of {n} [min, max] pairs (m)")
+        exposed = list(full.exposed_length)
+    else:
+        for i, pair in enumerate(ex):
+            fld = f"joint_limits.exposed_length[{i}]"
+            if not (isinstance(pair, list) and len(pair) == 2):
+                c.fail(fld, pair, "must be a [min, max] pair (m)")
+                exposed.append((0.0, tubes[i].length))
+                continue
+            lo = c.number({"v": pair[0]}, "v", fld + "[0]", lo=0.0, unit="m")
+            hi = c.number({"v": pair[1]}, "v", fld + "[1]", unit="m")
+            if lo is None or hi is None:
+                exposed.append((0.0, tubes[i].length))
+                continue
+            if hi > tubes[i].length + 1e-12:
+                c.fail(fld + "[1]", hi, f"must be <= tube length {tubes[i].length:g} m "
+                       + ("(a value in mm?)" if hi > _LENGTH_SCALE_LIMIT else ""))
+            if lo > hi:
+                c.fail(fld, pair, "min must be <= max")
+            exposed.append((lo, hi))
+    rot = raw.get("rotation")
+    rotation: list[tuple[float, float] | None] = [None] * n
+    if rot is not None:
+        if not isinstance(rot, list) or len(rot) != n:
+            c.fail("joint_limits.rotation", rot, f"must be a list of {n} entries ([min, max] in rad, or null)")
+        else:
+            for i, pair in enumerate(rot):
+                if pair is None:
+                    continue
+                fld = f"joint_limits.rotation[{i}]"
+                ok = isinstance(pair, list) and len(pair) == 2
+                lo = c.number({"v": pair[0]}, "v", fld + "[0]", unit="rad") if ok else None
+                hi = c.number({"v": pair[1]}, "v", fld + "[1]", unit="rad") if ok else None
+                if not ok:
+                    c.fail(fld, pair, "must be null or a [min, max] pair (rad)")
+                elif lo is not None and hi is not None:
+                    if lo > hi:
+                        c.fail(fld, pair, "min must be <= max")
+                    rotation[i] = (lo, hi)
+    gap = c.number(raw, "min_tip_gap", "joint_limits.min_tip_gap", lo=0.0, hi=0.1, unit="m",
+                   required=False, default=1e-4)
+    car = c.number(raw, "min_carriage_gap", "joint_limits.min_carriage_gap", lo=0.0, hi=1.0, unit="m",
+                   required=False, default=0.0)
+    for k in sorted(set(raw) - {"exposed_length", "rotation", "min_tip_gap", "min_carriage_gap"}):
+        c.fail(f"joint_limits.{k}", raw[k], "unknown field")
+    return JointLimits(tuple(exposed), tuple(rotation), gap, car)
+
+
+def _calibration(c: _Checker, raw: Any, tubes: tuple[Tube, ...], limits: JointLimits) -> Calibration | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        c.fail("calibration", raw, "must be null or a mapping")
+        return None
+    n = len(tubes)
+    vals: dict[str, Any] = {}
+    for key in _CAL_PER_TUBE:
+        positive = key not in ("home_offset", "max_retraction")
+        hi = _LENGTH_SCALE_LIMIT if key in ("home_offset", "max_retraction") else None
+        vals[key] = c.per_tube(raw, key, f"calibration.{key}", n, positive=positive, hi=hi, unit="m" if hi else "")
+    axes = []
+    names = Robot("x", tubes, limits).joint_names
+    for i, a in enumerate(raw.get("axes") or []):
+        fld = f"calibration.axes[{i}]"
+        if not isinstance(a, dict) or not {"joint", "board", "axis"} <= set(a):
+            c.fail(fld, a, "must be a mapping with joint, board, axis (and optional sign)")
+            continue
+        if a["joint"] not in names:
+            c.fail(fld + ".joint", a["joint"], f"must be one of {names}")
+        if str(a["axis"]).upper() not in ("X", "Y", "Z"):
+            c.fail(fld + ".axis", a["axis"], "must be X, Y or Z (GRBL is 3-axis)")
+        sign = a.get("sign", 1)
+        if sign not in (1, -1):
+            c.fail(fld + ".sign", sign, "must be 1 or -1")
+        axes.append(AxisMap(str(a["joint"]), str(a["board"]), str(a["axis"]).upper(), int(sign) if sign in (1, -1) else 1))
+    pairs = [(x.board, x.axis) for x in axes]
+    if len(set(pairs)) != len(pairs):
+        c.fail("calibration.axes", pairs, "two joints map to the same board axis")
+    for k in sorted(set(raw) - set(_CAL_PER_TUBE) - {"axes"}):
+        c.fail(f"calibration.{k}", raw[k], "unknown field")
+    if any(v is None for v in vals.values()):
+        return None
+    for i, t in enumerate(tubes):
+        home_exposed = t.length - vals["home_offset"][i]
+        lo, hi = limits.exposed_length[i]
+        if not (lo - 1e-9 <= home_exposed <= hi + 1e-9):
+            c.fail(f"calibration.home_offset[{i}]", vals["home_offset"][i],
+                   f"homed exposed length (length - home_offset = {home_exposed:g} m) must lie within "
+                   f"joint_limits.exposed_length[{i}] = [{lo:g}, {hi:g}] m")
+    return Calibration(axes=tuple(axes), **vals)

@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ctr_hw_bridge</name>
+  <version>0.1.0</version>
+  <description>GRBL 1.1 protocol, hardware bridge node and GRBL emulator for the concentric tube robot stepper rig.</description>
+  <maintainer email="ctr-stack@example.org">CTR stack maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ctr_description</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

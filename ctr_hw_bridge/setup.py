@@ -1,0 +1,31 @@
+"""ament_python package ctr_hw_bridge; also installs with pip (see the top-level Makefile)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "ctr_hw_bridge"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["*.yaml", "*/*.yaml", "*/*.zip", "*/*.json", "*/*/*"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=['numpy', 'pyserial', 'ctr_description'],
+    zip_safe=False,
+    maintainer="CTR stack maintainers",
+    maintainer_email="ctr-stack@example.org",
+    description="GRBL 1.1 protocol, hardware bridge node and GRBL emulator for the concentric tube robot stepper rig.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            
+        ],
+    },
+)

@@ -1,0 +1,95 @@
+"""Test-suite set-up: ROS 2 traffic stays on loopback, one DDS domain per run, shared node fixtures."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+# Must be set before rclpy initialises: keep DDS discovery on 127.0.0.1 (no LAN multicast).
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
+
+
+def _require_loopback() -> None:
+    if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+        raise RuntimeError("refusing to start ROS nodes: ROS_AUTOMATIC_DISCOVERY_RANGE is not LOCALHOST")
+
+
+@pytest.fixture(scope="session")
+def ros_env() -> dict[str, str]:
+    """Environment for child processes that start ROS nodes (loopback discovery, this run's domain)."""
+    _require_loopback()
+    env = dict(os.environ)
+    return env
+
+
+class RosHarness:
+    """An initialised rclpy context with a background executor, for driving nodes in tests."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor
+
+        _require_loopback()
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self._nodes = []
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # noqa: BLE001 - shutdown races
+                if self._stop:
+                    return
+                raise
+
+    def add(self, node):
+        self._nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def node(self, name: str):
+        """A plain helper node in this context."""
+        from rclpy.node import Node
+
+        return self.add(Node(name, context=self.context))
+
+    @staticmethod
+    def wait_for(cond: Callable[[], bool], timeout: float = 10.0, period: float = 0.01) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            time.sleep(period)
+        return cond()
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=5)
+        for n in self._nodes:
+            self.executor.remove_node(n)
+            n.destroy_node()
+        self.executor.shutdown()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros() -> Iterator[RosHarness]:
+    """A fresh rclpy context + executor thread; nodes added to it are destroyed afterwards."""
+    h = RosHarness()
+    try:
+        yield h
+    finally:
+        h.close()
