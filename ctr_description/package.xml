@@ -7,6 +7,8 @@
   <maintainer email="ctr-stack@example.org">CTR stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>

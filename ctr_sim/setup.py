@@ -17,7 +17,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['numpy', 'numba', 'ctr_description'],
+    install_requires=['numpy', 'numba', 'scipy', 'ctr_description'],
     zip_safe=False,
     maintainer="CTR stack maintainers",
     maintainer_email="ctr-stack@example.org",
@@ -28,6 +28,7 @@ setup(
             "sim_node = ctr_sim.sim_node:main",
             "fk_node = ctr_sim.fk_node:main",
             "ctr-robot = ctr_sim.robot_cli:main",
+            "ctr-demo = ctr_sim.demo:main",
         ],
     },
 )

@@ -34,13 +34,14 @@ class RosHarness:
 
     def __init__(self) -> None:
         import rclpy
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
 
         _require_loopback()
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        # MultiThreadedExecutor of these rclpy wheels services timers at a fraction of their rate.
+        self.executor = SingleThreadedExecutor(context=self.context)
         self._nodes = []
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -50,7 +51,7 @@ class RosHarness:
         while not self._stop and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - shutdown races
+            except Exception:
                 if self._stop:
                     return
                 raise

@@ -297,7 +297,8 @@ def _calibration(c: _Checker, raw: Any, tubes: tuple[Tube, ...], limits: JointLi
         sign = a.get("sign", 1)
         if sign not in (1, -1):
             c.fail(fld + ".sign", sign, "must be 1 or -1")
-        axes.append(AxisMap(str(a["joint"]), str(a["board"]), str(a["axis"]).upper(), int(sign) if sign in (1, -1) else 1))
+        sign = int(sign) if sign in (1, -1) else 1
+        axes.append(AxisMap(str(a["joint"]), str(a["board"]), str(a["axis"]).upper(), sign))
     pairs = [(x.board, x.axis) for x in axes]
     if len(set(pairs)) != len(pairs):
         c.fail("calibration.axes", pairs, "two joints map to the same board axis")

@@ -35,7 +35,7 @@ class ArcChainModel(KinematicModel):
             arc_chain.tip_frames_parallel(*args, 4 * nb.get_num_threads())
         else:
             arc_chain.tip_frames_serial(*args)
-        return TipPose(pos.reshape(lead + (3,)), rot.reshape(lead + (3, 3)))
+        return TipPose(pos.reshape((*lead, 3)), rot.reshape((*lead, 3, 3)))
 
     def tip_position(self, q: np.ndarray) -> np.ndarray:
         return self.tip_pose(q).position
@@ -46,4 +46,4 @@ class ArcChainModel(KinematicModel):
         qf, lead = self._flat(q)
         out = np.empty((qf.shape[0], n_points, 3))
         arc_chain.backbone_points(qf, self._L, self._Lc, self._kappa, self._EI, self.rule, n_points, out)
-        return out.reshape(lead + (n_points, 3))
+        return out.reshape((*lead, n_points, 3))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ctr_description import Robot
 
@@ -22,25 +23,11 @@ class TipPose(NamedTuple):
 
 
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 4) quaternions (x, y, z, w), w >= 0 (Shepperd's method)."""
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (x, y, z, w), w >= 0."""
     R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    tr = m00 + m11 + m22
-    cands = np.stack([tr, m00, m11, m22], axis=-1)
-    k = np.argmax(cands, axis=-1)
-    q = np.empty(R.shape[:-2] + (4,))
-    s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cands, k[..., None], -1)[..., 0] - tr, 1e-300)) * 2.0
-    w = np.where(k == 0, 0.25 * s, (R[..., 2, 1] - R[..., 1, 2]) / s)
-    x = np.where(k == 1, 0.25 * s, np.where(k == 0, (R[..., 2, 1] - R[..., 1, 2]) / s, (R[..., 0, 1] + R[..., 1, 0]) / s))
-    y = np.where(k == 2, 0.25 * s, np.where(k == 0, (R[..., 0, 2] - R[..., 2, 0]) / s, np.where(k == 1, (R[..., 0, 1] + R[..., 1, 0]) / s, (R[..., 1, 2] + R[..., 2, 1]) / s)))
-    z = np.where(k == 3, 0.25 * s, np.where(k == 0, (R[..., 1, 0] - R[..., 0, 1]) / s, np.where(k == 1, (R[..., 0, 2] + R[..., 2, 0]) / s, (R[..., 1, 2] + R[..., 2, 1]) / s)))
-    # for k == 1..3 the w component is the antisymmetric difference
-    w = np.where(k == 1, (R[..., 2, 1] - R[..., 1, 2]) / s, w)
-    w = np.where(k == 2, (R[..., 0, 2] - R[..., 2, 0]) / s, w)
-    w = np.where(k == 3, (R[..., 1, 0] - R[..., 0, 1]) / s, w)
-    q[..., 0], q[..., 1], q[..., 2], q[..., 3] = x, y, z, w
-    q *= np.where(q[..., 3:4] < 0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
+    return q.reshape((*R.shape[:-2], 4))
 
 
 class KinematicModel:

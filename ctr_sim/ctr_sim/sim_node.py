@@ -1,0 +1,145 @@
+"""Simulated CTR: follows joint_commands at the joint velocity limits and publishes its state.
+
+Infeasible commanded positions are projected onto the feasible set (Euclidean nearest point,
+see ctr_description.constraints.project) and reported; unusable commands (wrong/missing joint
+names, NaN/inf) are dropped and reported. The node keeps running in every case.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from ctr_description.joints import JointInputError, q_from_named
+from ctr_description.ros_common import ERROR, OK, WARN, diagnostic_array, joint_state, status
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ctr_description import constraints
+
+from .joint_motion import step_toward
+from .node_params import NodeConfigError, robot_and_model, run_node
+from .shape_publisher import ShapePublisher
+
+PROBLEM_HOLD_S = 5.0  # a rejected/projected command keeps the diagnostics at WARN/ERROR this long
+
+
+class SimNode(Node):
+    """The simulated robot (`ros2 run ctr_sim sim_node`)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("ctr_sim", **kwargs)
+        self.robot, self.model = robot_and_model(self)
+        n = self.robot.n_joints
+        self.declare_parameter("rate", 100.0)
+        self.declare_parameter("max_translation_speed", [0.0])
+        self.declare_parameter("max_rotation_speed", [0.0])
+        self.declare_parameter("initial_configuration", [0.0])
+        self.declare_parameter("backbone_points", 50)
+        self.declare_parameter("backbone_rate", 20.0)
+        rate = float(self.get_parameter("rate").value)
+        if not rate > 0:
+            raise NodeConfigError(f"parameter rate={rate}: must be > 0 Hz")
+        self.dt = 1.0 / rate
+        self.vmax = self.robot.velocity_limits.copy()
+        nt = self.robot.n_tubes
+        for i, key in enumerate(("max_translation_speed", "max_rotation_speed")):
+            v = list(self.get_parameter(key).value)
+            if v != [0.0]:
+                if len(v) not in (1, nt) or not all(x > 0 for x in v):
+                    raise NodeConfigError(f"parameter {key}={v}: one positive value or {nt} of them")
+                self.vmax[i * nt:(i + 1) * nt] = v
+        q0 = list(self.get_parameter("initial_configuration").value)
+        if q0 == [0.0]:
+            q0 = constraints.project(self.robot, self.robot.home_configuration)
+        elif len(q0) != n or not constraints.is_feasible(self.robot, np.array(q0)):
+            raise NodeConfigError(
+                f"parameter initial_configuration={q0}: must be {n} values forming a feasible q "
+                f"(order {self.robot.joint_names})")
+        self.q0 = np.array(q0, dtype=float)
+        self.q = self.q0.copy()
+        self.target = self.q.copy()
+        self.velocity = np.zeros(n)
+        self.counts = {"commands": 0, "projected": 0, "rejected": 0}
+        self.last_problem = ""
+        self.last_level = OK
+        self.last_problem_time = -1e9
+
+        self.shape = ShapePublisher(self, self.model, int(self.get_parameter("backbone_points").value))
+        self.state_pub = self.create_publisher(JointState, "joint_states", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "joint_commands", self.on_command, 10)
+        self.create_service(Trigger, "reset", self.on_reset)
+        self.create_service(Trigger, "stop", self.on_stop)
+        self._backbone_every = max(1, round(rate / float(self.get_parameter("backbone_rate").value)))
+        self._tick = 0
+        self.create_timer(self.dt, self.on_tick)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(
+            f"simulating '{self.robot.name}' ({self.model.name}) at {rate:g} Hz, q0={np.round(self.q, 5).tolist()}")
+
+    # --- inputs -----------------------------------------------------------------------------
+    def on_command(self, msg: JointState) -> None:
+        self.counts["commands"] += 1
+        try:
+            q = q_from_named(self.robot, msg.name, msg.position)
+        except JointInputError as exc:
+            self.counts["rejected"] += 1
+            self._report(ERROR, f"joint_commands dropped: {exc}")
+            return
+        if not constraints.is_feasible(self.robot, q):
+            qp = constraints.project(self.robot, q)
+            self.counts["projected"] += 1
+            self._report(WARN, "joint_commands infeasible (violates the joint constraints): projected onto "
+                         f"the feasible set, {np.round(q, 5).tolist()} -> {np.round(qp, 5).tolist()}")
+            q = qp
+        self.target = q
+
+    def on_reset(self, request, response):
+        self.q = self.q0.copy()
+        self.target = self.q0.copy()
+        self.velocity[:] = 0.0
+        response.success = True
+        response.message = "reset to the initial configuration"
+        return response
+
+    def on_stop(self, request, response):
+        self.target = self.q.copy()
+        self.velocity[:] = 0.0
+        response.success = True
+        response.message = "stopped at the current configuration"
+        return response
+
+    # --- outputs ----------------------------------------------------------------------------
+    def on_tick(self) -> None:
+        self.q, self.velocity = step_toward(self.q, self.target, self.vmax, self.dt)
+        stamp = self.get_clock().now().to_msg()
+        self.state_pub.publish(joint_state(self.robot, stamp, self.q, self.velocity))
+        self._tick += 1
+        self.shape.publish(self.q, stamp, backbone=(self._tick % self._backbone_every == 0))
+
+    def _report(self, level: int, text: str) -> None:
+        self.last_problem = text
+        self.last_level = level
+        self.last_problem_time = time.monotonic()
+        (self.get_logger().error if level == ERROR else self.get_logger().warning)(text)
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        moving = bool(np.any(np.abs(self.target - self.q) > 1e-12))
+        recent = time.monotonic() - self.last_problem_time < PROBLEM_HOLD_S
+        st = status(f"{self.get_name()}: simulated robot", self.last_level if recent else OK,
+                    self.last_problem if recent else ("moving" if moving else "idle"),
+                    hardware_id=self.robot.name, model=self.model.name,
+                    q=np.round(self.q, 6).tolist(), last_problem=self.last_problem, **self.counts)
+        self.diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), [st]))
+
+
+def main(args=None) -> None:
+    run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    main()
