@@ -13,10 +13,10 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 .PHONY: demo test train bench lint clean
 
-$(STAMP): requirements.txt constraints.txt $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml)
+$(STAMP): Makefile requirements.txt constraints.txt $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -c constraints.txt -r requirements.txt
-	$(PY) -m pip install -q -c constraints.txt --no-build-isolation $(foreach p,$(PKGS),-e ./$(p))
+	$(PY) -m pip install -q -c constraints.txt --no-build-isolation --config-settings editable_mode=compat $(foreach p,$(PKGS),-e ./$(p))
 	@touch $(STAMP)
 
 demo: $(STAMP)

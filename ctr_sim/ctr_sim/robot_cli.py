@@ -22,7 +22,7 @@ def show(name: str, model_name: str = "constant_curvature", samples: int = 200_0
         lines.append(f"{i + 1:<2}{t.name:<6}{t.length * 1e3:9.2f}{t.curved_length * 1e3:9.2f}"
                      f"{t.inner_diameter * 1e3:8.2f}{t.outer_diameter * 1e3:8.2f}{t.youngs_modulus / 1e9:8.1f}"
                      f"{t.shear_modulus / 1e9:8.1f}{t.precurvature:11.2f}{t.bending_stiffness:11.3e}")
-    lo, hi, dmin, dmax = constraints.translation_bounds(robot)
+    lo, hi, _, _ = constraints.translation_bounds(robot)
     lines += ["", "joint limits (exposed length L_i + beta_i, effective after the chain constraints):"]
     for i in range(robot.n_tubes):
         rot = robot.limits.rotation[i]

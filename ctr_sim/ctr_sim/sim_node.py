@@ -124,7 +124,10 @@ class SimNode(Node):
         self.last_problem = text
         self.last_level = level
         self.last_problem_time = time.monotonic()
-        (self.get_logger().error if level == ERROR else self.get_logger().warning)(text)
+        if level == ERROR:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
         self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:

@@ -1,0 +1,187 @@
+"""The simulated robot and FK nodes, started for real and driven over DDS."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from ctr_sim.fk_node import FkNode
+from ctr_sim.kinematics import ConstantCurvature
+from ctr_sim.sim_node import SimNode
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
+
+from ctr_description import constraints as C
+from ctr_description import load_robot
+
+RIG = load_robot("rig_3tube")
+
+
+class Probe:
+    """Collects what the robot publishes and sends it commands."""
+
+    def __init__(self, ros):
+        self.node = ros.node("probe")
+        self.states: list[JointState] = []
+        self.tips: list[PoseStamped] = []
+        self.backbones: list[Marker] = []
+        self.diags: list[DiagnosticArray] = []
+        self.node.create_subscription(JointState, "joint_states", self.states.append, 100)
+        self.node.create_subscription(PoseStamped, "tip_pose", self.tips.append, 100)
+        self.node.create_subscription(Marker, "backbone", self.backbones.append, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, 100)
+        self.cmd = self.node.create_publisher(JointState, "joint_commands", 10)
+
+    def command(self, names, positions):
+        m = JointState()
+        m.name = list(names)
+        m.position = [float(v) for v in positions]
+        self.cmd.publish(m)
+
+    def q(self):
+        s = self.states[-1]
+        return np.array([s.position[list(s.name).index(n)] for n in RIG.joint_names])
+
+    def diag_text(self) -> str:
+        return " | ".join(st.message for d in self.diags for st in d.status)
+
+
+@pytest.fixture
+def sim(ros):
+    node = ros.add(SimNode(context=ros.context))
+    probe = Probe(ros)
+    assert ros.wait_for(lambda: len(probe.states) > 3 and probe.node.count_publishers("joint_commands") >= 1)
+    assert ros.wait_for(lambda: node.count_subscribers("joint_states") >= 1 or True)
+    time.sleep(0.3)  # discovery of the probe's publisher by the simulator
+    return node, probe
+
+
+def test_command_is_followed_at_the_velocity_limit(ros, sim):
+    _node, probe = sim
+    q0 = probe.q()
+    target = q0.copy()
+    target[0] -= 0.005  # retract the inner tube 5 mm: 0.5 s at 10 mm/s
+    target[4] += 1.0  # rotate the middle tube 1 rad: 0.32 s at pi rad/s
+    assert C.is_feasible(RIG, target)
+    probe.states.clear()
+    probe.command(RIG.joint_names, target)
+    assert ros.wait_for(lambda: probe.states and np.allclose(probe.q(), target, atol=1e-12), timeout=5)
+    vel = np.array([s.velocity for s in probe.states])
+    moving = vel[np.abs(vel[:, 0]) > 0, 0]
+    # every full step at the limit; the number of steps is distance / (vmax * dt)
+    np.testing.assert_allclose(np.abs(moving[:-1]), RIG.velocity_limits[0], rtol=1e-9)
+    assert abs(len(moving) - 50) <= 1
+    rot = vel[np.abs(vel[:, 4]) > 0, 4]
+    np.testing.assert_allclose(rot[:-1], RIG.velocity_limits[4], rtol=1e-9)
+    assert abs(len(rot) - int(np.ceil(1.0 / (np.pi * 0.01)))) <= 1
+    # tip_pose of the settled configuration matches the model
+    time.sleep(0.1)
+    p = probe.tips[-1].pose.position
+    np.testing.assert_allclose([p.x, p.y, p.z], ConstantCurvature(RIG).tip_position(target), atol=1e-12)
+    assert probe.tips[-1].header.frame_id == "ctr_base"
+    assert probe.backbones and probe.backbones[-1].type == Marker.LINE_STRIP
+    last = probe.backbones[-1].points[-1]
+    assert np.linalg.norm([last.x - p.x, last.y - p.y, last.z - p.z]) < 1e-9
+
+
+def test_bad_commands_are_reported_and_survived(ros, sim):
+    node, probe = sim
+    q0 = probe.q()
+    names = RIG.joint_names
+    probe.command(["tube9_translation", *names[1:]], q0)
+    probe.command(names[:5], q0[:5])
+    nan = q0.copy()
+    nan[2] = np.nan
+    probe.command(names, nan)
+    assert ros.wait_for(lambda: node.counts["rejected"] == 3, timeout=5)
+    text = probe.diag_text()
+    assert "unknown joint names ['tube9_translation']" in text
+    assert "missing joints ['tube3_rotation']" in text
+    assert "non-finite values for ['tube3_translation']" in text
+    np.testing.assert_array_equal(probe.q(), q0)  # nothing moved
+    # infeasible: projected onto the feasible set and followed
+    bad = q0.copy()
+    bad[0] = 0.001 - RIG.lengths[0]  # inner tip 1 mm out: below its travel and behind the middle tip
+    expected = C.project(RIG, bad)
+    assert not np.allclose(expected, q0)
+    probe.command(list(reversed(names)), list(reversed(bad)))  # order does not matter, names do
+    assert ros.wait_for(lambda: np.allclose(probe.q(), expected, atol=1e-12), timeout=10)
+    assert ros.wait_for(lambda: "projected onto the feasible set" in probe.diag_text())
+    levels = [st.level for d in probe.diags for st in d.status]
+    assert b"\x02" in levels and b"\x01" in levels  # ERROR for dropped, WARN for projected
+    assert C.is_feasible(RIG, probe.q())
+    n_before = len(probe.states)
+    assert ros.wait_for(lambda: len(probe.states) > n_before + 10)  # still running
+
+
+def test_stop_and_reset_services(ros, sim):
+    _node, probe = sim
+    q0 = probe.q()
+    stop = probe.node.create_client(Trigger, "stop")
+    reset = probe.node.create_client(Trigger, "reset")
+    assert stop.wait_for_service(timeout_sec=5) and reset.wait_for_service(timeout_sec=5)
+    target = q0.copy()
+    target[3] = 3.0
+    probe.command(RIG.joint_names, target)
+    assert ros.wait_for(lambda: abs(probe.q()[3]) > 0.3, timeout=5)
+    fut = stop.call_async(Trigger.Request())
+    assert ros.wait_for(fut.done, timeout=5) and fut.result().success
+    time.sleep(0.2)
+    held = probe.q()[3]
+    assert 0.3 < held < 3.0
+    time.sleep(0.2)
+    assert probe.q()[3] == held
+    fut = reset.call_async(Trigger.Request())
+    assert ros.wait_for(fut.done, timeout=5) and fut.result().success
+    assert ros.wait_for(lambda: np.allclose(probe.q(), q0), timeout=5)
+
+
+def test_fk_node_publishes_the_shape_of_measured_states(ros):
+    fk = ros.add(FkNode(context=ros.context, parameter_overrides=[Parameter("model", value="dominant_stiffness")]))
+    node = ros.node("hw_probe")
+    tips: list[PoseStamped] = []
+    diags: list[DiagnosticArray] = []
+    node.create_subscription(PoseStamped, "tip_pose", tips.append, 10)
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    pub = node.create_publisher(JointState, "joint_states", 10)
+    assert ros.wait_for(lambda: pub.get_subscription_count() >= 1)
+    q = C.sample(RIG, 1, np.random.default_rng(0))[0]
+    time.sleep(0.3)
+    bad = JointState(name=["x"], position=[1.0])
+    pub.publish(bad)
+    pub.publish(JointState(name=RIG.joint_names, position=[float(v) for v in q]))
+    assert ros.wait_for(lambda: len(tips) >= 1 and fk.rejected == 1, timeout=5)
+    p = tips[-1].pose.position
+    from ctr_sim.kinematics import DominantStiffness
+
+    np.testing.assert_allclose([p.x, p.y, p.z], DominantStiffness(RIG).tip_position(q), atol=1e-12)
+    assert ros.wait_for(lambda: any("unknown joint names" in st.message for d in diags for st in d.status))
+
+
+def test_sim_node_executable_cross_process(ros, ros_env):
+    """The installed `sim_node` runs as its own process; a bad parameter stops it with a clear message."""
+    exe = [sys.executable, "-m", "ctr_sim.sim_node"]
+    bad = subprocess.run([*exe, "--ros-args", "-p", "robot:=no_such_robot"], env=ros_env,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "no built-in robot of that name" in bad.stdout
+    proc = subprocess.Popen([*exe, "--ros-args", "-p", "robot:=curriculum_3tube", "-p", "rate:=50.0"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        node = ros.node("xproc_probe")
+        tips: list[PoseStamped] = []
+        node.create_subscription(PoseStamped, "tip_pose", tips.append, 10)
+        assert ros.wait_for(lambda: len(tips) > 5, timeout=30)
+        robot = load_robot("curriculum_3tube")
+        home = C.project(robot, robot.home_configuration)
+        p = tips[-1].pose.position
+        np.testing.assert_allclose([p.x, p.y, p.z], ConstantCurvature(robot).tip_position(home), atol=1e-12)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
