@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,7 +172,8 @@ def test_sim_node_executable_cross_process(ros, ros_env):
     bad = subprocess.run([*exe, "--ros-args", "-p", "robot:=no_such_robot"], env=ros_env,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "no built-in robot of that name" in bad.stdout
-    proc = subprocess.Popen([*exe, "--ros-args", "-p", "robot:=curriculum_3tube", "-p", "rate:=50.0"],
+    params = Path(__file__).resolve().parents[1] / "ctr_description" / "config" / "sim.yaml"
+    proc = subprocess.Popen([*exe, "--ros-args", "--params-file", str(params), "-p", "robot:=curriculum_3tube"],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         node = ros.node("xproc_probe")

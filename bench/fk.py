@@ -1,0 +1,89 @@
+"""Forward-kinematics speed for the 3-tube rig: configurations/s for batches of 10,000, µs per single call.
+
+Bars (issue 2): constant curvature batched >= 1,000,000 configs/s, single call <= 20 µs.
+Also prints a plain-Python loop of the same model as the side-by-side reference (~200 µs/call).
+Run: .venv/bin/python bench/fk.py
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import numpy as np  # noqa: E402
+
+from ctr_description import constraints, load_robot  # noqa: E402
+from ctr_sim.kinematics import ConstantCurvature, DominantStiffness  # noqa: E402
+
+
+def python_cc_tip(robot, q):
+    """Reference: the constant-curvature model as a plain Python loop (what prior code did)."""
+    n = robot.n_tubes
+    L, Lc, k, EI = robot.lengths, robot.curved_lengths, robot.precurvatures, robot.bending_stiffnesses
+    beta, alpha = q[:n], q[n:]
+    tip = beta[0] + L[0]
+    pts = sorted({0.0, tip, *[v for i in range(n) for v in (beta[i] + L[i] - Lc[i], beta[i] + L[i]) if 0 < v < tip]})
+    R = np.eye(3)
+    p = np.zeros(3)
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        mid, ds = 0.5 * (a + b), b - a
+        ux = uy = w = 0.0
+        for j in range(n):
+            if beta[j] + L[j] > mid:
+                w += EI[j]
+                if mid > beta[j] + L[j] - Lc[j]:
+                    ux -= EI[j] * k[j] * math.sin(alpha[j])
+                    uy += EI[j] * k[j] * math.cos(alpha[j])
+        ux, uy = ux / w, uy / w
+        kk = math.hypot(ux, uy)
+        if kk * ds < 1e-9:
+            p = p + R @ np.array([0, 0, ds])
+            continue
+        ax, ay, phi = ux / kk, uy / kk, kk * ds
+        s, c1 = math.sin(phi), 1 - math.cos(phi)
+        Rl = np.array([[1 + c1 * (ax * ax - 1), c1 * ax * ay, s * ay],
+                       [c1 * ax * ay, 1 + c1 * (ay * ay - 1), -s * ax],
+                       [-s * ay, s * ax, 1 - c1]])
+        p = p + R @ np.array([c1 / kk * ay, -c1 / kk * ax, s / kk])
+        R = R @ Rl
+    return p
+
+
+def best_of(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main() -> None:
+    robot = load_robot("rig_3tube")
+    rng = np.random.default_rng(0)
+    q = constraints.sample(robot, 10_000, rng)
+    print("bench/fk.py — rig_3tube, batches of 10,000 and single calls (best of several runs)")
+    for cls in (ConstantCurvature, DominantStiffness):
+        m = cls(robot)
+        m.tip_position(q)  # compile / load the numba cache
+        m.tip_position(q[0])
+        t_batch = best_of(lambda m=m: m.tip_position(q), 20)
+        n_single = 5000
+        t_single = best_of(lambda m=m: [m.tip_position(q[i]) for i in range(n_single)], 3) / n_single
+        t_bb = best_of(lambda m=m: m.backbone(q[:1000], 50), 5) / 1000
+        print(f"  {m.name:<20} batched {10_000 / t_batch:>12,.0f} configs/s   single {t_single * 1e6:6.2f} µs/call"
+              f"   backbone(50 pts) {t_bb * 1e6:6.2f} µs/config")
+    cc = ConstantCurvature(robot)
+    np.testing.assert_allclose(python_cc_tip(robot, q[0]), cc.tip_position(q[0]), atol=1e-12)
+    t_py = best_of(lambda: [python_cc_tip(robot, q[i]) for i in range(500)], 3) / 500
+    t_single = best_of(lambda: [cc.tip_position(q[i]) for i in range(5000)], 3) / 5000
+    print(f"  plain-Python loop reference: {t_py * 1e6:.1f} µs/call -> numba single call is "
+          f"{t_py / t_single:.0f}x faster (measured side by side)")
+    print("  bars: batched >= 1,000,000 configs/s, single <= 20 µs (constant curvature)")
+
+
+if __name__ == "__main__":
+    main()
