@@ -1,0 +1,107 @@
+"""Reachable-workspace model of a robot: "is this point reachable" and "nearest reachable point".
+
+Built once from the robot description by forward kinematics of uniformly sampled feasible
+configurations, stored as a k-d tree of tip positions, and cached on disk keyed by the
+description's content digest, the model and the sample count. The sampled tips are far from
+uniform in space, so each carries its own radius (distance to its k-th nearest sampled neighbour):
+a point is reachable when it lies within the radius of its nearest sampled tip.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ctr_description import Robot, constraints
+
+from .kinematics import make_model
+
+DEFAULT_SAMPLES = 200_000
+CACHE_VERSION = 2
+NEIGHBOURS = 8  # local sample spacing: distance to the k-th nearest sampled tip
+
+
+def cache_dir() -> Path:
+    """Where workspace files live: $CTR_CACHE_DIR, else $XDG_CACHE_HOME/ctr_stack, else ~/.cache/ctr_stack."""
+    if os.environ.get("CTR_CACHE_DIR"):
+        return Path(os.environ["CTR_CACHE_DIR"]) / "workspace"
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return base / "ctr_stack" / "workspace"
+
+
+class Workspace:
+    """Sampled reachable set of tip positions (metres, frame ctr_base) with fast queries."""
+
+    def __init__(self, points: np.ndarray, configurations: np.ndarray, radius: np.ndarray | None = None):
+        self.points = np.ascontiguousarray(points, dtype=float)
+        self.configurations = np.ascontiguousarray(configurations, dtype=float)
+        self.tree = cKDTree(self.points)
+        if radius is None:
+            d, _ = self.tree.query(self.points, k=NEIGHBOURS + 1)
+            radius = d[:, -1]
+        self.radius = np.asarray(radius, dtype=float)
+        self.lower = self.points.min(axis=0)
+        self.upper = self.points.max(axis=0)
+
+    @classmethod
+    def build(cls, robot: Robot, model: str = "constant_curvature", samples: int = DEFAULT_SAMPLES,
+              seed: int = 0) -> Workspace:
+        """Sample `samples` feasible configurations and keep their tip positions."""
+        q = constraints.sample(robot, samples, np.random.default_rng(seed))
+        return cls(make_model(model, robot).tip_position(q), q)
+
+    @classmethod
+    def for_robot(cls, robot: Robot, model: str = "constant_curvature", samples: int = DEFAULT_SAMPLES,
+                  cache: bool = True) -> Workspace:
+        """The robot's workspace from the disk cache, building and saving it on a miss."""
+        path = cache_dir() / f"{robot.digest[:20]}_{model}_{samples}_v{CACHE_VERSION}.npz"
+        if cache and path.is_file():
+            try:
+                with np.load(path) as f:
+                    return cls(f["points"], f["configurations"], f["radius"])
+            except (OSError, KeyError, ValueError):
+                path.unlink(missing_ok=True)  # corrupt cache: rebuild below
+        ws = cls.build(robot, model, samples)
+        if cache:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, points=ws.points, configurations=ws.configurations, radius=ws.radius)
+            os.replace(tmp, path)
+        return ws
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point (..., 3) to the nearest sampled reachable tip."""
+        p = np.asarray(points, dtype=float)
+        d, _ = self.tree.query(p.reshape(-1, 3))
+        return d.reshape(p.shape[:-1])
+
+    def _query(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d, i = self.tree.query(flat)
+        return d, i, d <= self.radius[i]
+
+    def contains(self, points: np.ndarray) -> np.ndarray | bool:
+        """True where a point lies within the local radius of its nearest sampled tip; NaN/inf is False."""
+        p = np.asarray(points, dtype=float)
+        finite = np.all(np.isfinite(p), axis=-1)
+        safe = np.where(finite[..., None], p, 0.0)
+        out = finite & self._query(safe.reshape(-1, 3))[2].reshape(p.shape[:-1])
+        return bool(out) if np.ndim(out) == 0 else out
+
+    def nearest(self, points: np.ndarray) -> np.ndarray:
+        """Each point itself if reachable, else the nearest sampled reachable tip position."""
+        p = np.asarray(points, dtype=float)
+        if not np.all(np.isfinite(p)):
+            raise ValueError("nearest: points contain NaN or inf")
+        flat = p.reshape(-1, 3)
+        _, i, inside = self._query(flat)
+        out = np.where(inside[:, None], flat, self.points[i])
+        return out.reshape(p.shape)
+
+    def nearest_configuration(self, points: np.ndarray) -> np.ndarray:
+        """A sampled configuration whose tip is nearest each point (a warm start for IK)."""
+        p = np.asarray(points, dtype=float)
+        _, i = self.tree.query(p.reshape(-1, 3))
+        return self.configurations[i].reshape((*p.shape[:-1], self.configurations.shape[1]))
