@@ -13,10 +13,10 @@ import time
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from ctr_description import constraints, load_robot  # noqa: E402
-from ctr_sim.kinematics import ConstantCurvature, DominantStiffness  # noqa: E402
+from ctr_description import constraints, load_robot
+from ctr_sim.kinematics import ConstantCurvature, DominantStiffness
 
 
 def python_cc_tip(robot, q):

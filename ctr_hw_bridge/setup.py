@@ -25,7 +25,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+            "bridge_node = ctr_hw_bridge.bridge_node:main",
+            "grbl_emulator = ctr_hw_bridge.grbl_emulator:main",
+            "ctr-grbl = ctr_hw_bridge.settings_cli:main",
         ],
     },
 )

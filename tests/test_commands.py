@@ -9,11 +9,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from ctr_sim.demo import waypoints
-from ctr_sim.kinematics import ConstantCurvature
 
 from ctr_description import constraints as C
 from ctr_description import load_robot
+from ctr_sim.demo import waypoints
+from ctr_sim.kinematics import ConstantCurvature
 
 BIN = Path(sys.executable).parent
 

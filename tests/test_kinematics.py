@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ctr_sim.kinematics import ConstantCurvature, DominantStiffness, make_model
 from synthetic import make_robot
 
 from ctr_description import constraints as C
 from ctr_description import load_robot
+from ctr_sim.kinematics import ConstantCurvature, DominantStiffness, make_model
 
 RIG = load_robot("rig_3tube")
 MODELS = [ConstantCurvature, DominantStiffness]

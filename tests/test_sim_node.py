@@ -9,9 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ctr_sim.fk_node import FkNode
-from ctr_sim.kinematics import ConstantCurvature
-from ctr_sim.sim_node import SimNode
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
@@ -21,6 +18,9 @@ from visualization_msgs.msg import Marker
 
 from ctr_description import constraints as C
 from ctr_description import load_robot
+from ctr_sim.fk_node import FkNode
+from ctr_sim.kinematics import ConstantCurvature
+from ctr_sim.sim_node import SimNode
 
 RIG = load_robot("rig_3tube")
 

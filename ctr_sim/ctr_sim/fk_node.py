@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from ctr_description.joints import JointInputError, q_from_named
-from ctr_description.ros_common import ERROR, diagnostic_array, status
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from ctr_description.joints import JointInputError, q_from_named
+from ctr_description.ros_common import ERROR, diagnostic_array, status
 
 from .node_params import robot_and_model, run_node
 from .shape_publisher import ShapePublisher

@@ -10,14 +10,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from ctr_description.joints import JointInputError, q_from_named
-from ctr_description.ros_common import ERROR, OK, WARN, diagnostic_array, joint_state, status
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ctr_description import constraints
+from ctr_description.joints import JointInputError, q_from_named
+from ctr_description.ros_common import ERROR, OK, WARN, diagnostic_array, joint_state, status
 
 from .joint_motion import step_toward
 from .node_params import NodeConfigError, robot_and_model, run_node
