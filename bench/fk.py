@@ -7,6 +7,7 @@ Run: .venv/bin/python bench/fk.py
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -28,7 +29,7 @@ def python_cc_tip(robot, q):
     pts = sorted({0.0, tip, *[v for i in range(n) for v in (beta[i] + L[i] - Lc[i], beta[i] + L[i]) if 0 < v < tip]})
     R = np.eye(3)
     p = np.zeros(3)
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+    for a, b in itertools.pairwise(pts):
         mid, ds = 0.5 * (a + b), b - a
         ux = uy = w = 0.0
         for j in range(n):
@@ -71,8 +72,7 @@ def main() -> None:
         m.tip_position(q)  # compile / load the numba cache
         m.tip_position(q[0])
         t_batch = best_of(lambda m=m: m.tip_position(q), 20)
-        n_single = 5000
-        t_single = best_of(lambda m=m: [m.tip_position(q[i]) for i in range(n_single)], 3) / n_single
+        t_single = best_of(lambda m=m: [m.tip_position(q[i]) for i in range(5000)], 3) / 5000
         t_bb = best_of(lambda m=m: m.backbone(q[:1000], 50), 5) / 1000
         print(f"  {m.name:<20} batched {10_000 / t_batch:>12,.0f} configs/s   single {t_single * 1e6:6.2f} µs/call"
               f"   backbone(50 pts) {t_bb * 1e6:6.2f} µs/config")
