@@ -17,7 +17,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['numpy', 'ctr_description', 'ctr_sim'],
+    install_requires=['numpy', 'scipy', 'PyYAML', 'ctr_description', 'ctr_sim'],
     zip_safe=False,
     maintainer="CTR stack maintainers",
     maintainer_email="ctr-stack@example.org",
@@ -25,7 +25,10 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "haptic_node = ctr_teleop.haptic_node:main",
+            "spacemouse_node = ctr_teleop.spacemouse_node:main",
+            "keyboard_node = ctr_teleop.keyboard_node:main",
+            "path_node = ctr_teleop.path_node:main",
         ],
     },
 )
