@@ -9,6 +9,9 @@
 
   <exec_depend>ctr_description</exec_depend>
   <exec_depend>ctr_sim</exec_depend>
+  <exec_depend>ctr_teleop</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

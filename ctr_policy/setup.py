@@ -17,7 +17,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['numpy', 'ctr_description', 'ctr_sim'],
+    install_requires=['numpy', 'PyYAML', 'matplotlib', 'stable-baselines3', 'torch', 'gymnasium', 'ctr_description', 'ctr_sim', 'ctr_teleop'],
     zip_safe=False,
     maintainer="CTR stack maintainers",
     maintainer_email="ctr-stack@example.org",
@@ -25,7 +25,10 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "ctr-train = ctr_policy.train:main",
+            "ctr-eval = ctr_policy.evaluate:main",
+            "policy_node = ctr_policy.policy_node:main",
+            "ctr-demo = ctr_policy.demo:main",
         ],
     },
 )

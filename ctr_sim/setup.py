@@ -28,7 +28,7 @@ setup(
             "sim_node = ctr_sim.sim_node:main",
             "fk_node = ctr_sim.fk_node:main",
             "ctr-robot = ctr_sim.robot_cli:main",
-            "ctr-demo = ctr_sim.demo:main",
+            "ctr-sim-demo = ctr_sim.demo:main",
         ],
     },
 )

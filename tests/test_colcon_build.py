@@ -35,8 +35,12 @@ def test_every_package_is_installed_as_an_ament_package(colcon_install):
         share = colcon_install / pkg / "share"
         assert (share / "ament_index" / "resource_index" / "packages" / pkg).is_file()
         assert (share / pkg / "package.xml").is_file()
-    for exe in ("sim_node", "fk_node", "ctr-robot", "ctr-demo"):
-        assert (colcon_install / "ctr_sim" / "lib" / "ctr_sim" / exe).is_file(), exe
+    expected = {"ctr_sim": ["sim_node", "fk_node", "ctr-robot", "ctr-sim-demo"],
+                "ctr_policy": ["policy_node", "ctr-demo", "ctr-train", "ctr-eval"],
+                "ctr_teleop": ["haptic_node", "spacemouse_node", "keyboard_node", "path_node"]}
+    for pkg, exes in expected.items():
+        for exe in exes:
+            assert (colcon_install / pkg / "lib" / pkg / exe).is_file(), f"{pkg}/{exe}"
 
 
 def test_installed_executable_runs_like_ros2_run(colcon_install, ros_env):

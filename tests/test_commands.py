@@ -1,4 +1,4 @@
-"""Command-line entry points: ctr-robot and the (pre-closed-loop) ctr-demo, run as a user would."""
+"""Command-line entry points: ctr-robot and ctr-sim-demo (scripted joints over DDS), run as a user would."""
 
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ def test_ctr_robot_reports_bad_files(tmp_path):
 
 
 def test_demo_drives_the_real_node_and_prints_tip_positions(ros_env):
-    assert shutil.which("ctr-demo", path=str(BIN))
-    r = subprocess.run([str(BIN / "ctr-demo")], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert shutil.which("ctr-sim-demo", path=str(BIN))
+    r = subprocess.run([str(BIN / "ctr-sim-demo")], env=ros_env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     rows = [line.split() for line in r.stdout.splitlines() if re.match(r"^\s+\d+\s+\d", line)]
     robot = load_robot("rig_3tube")

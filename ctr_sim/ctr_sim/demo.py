@@ -1,4 +1,4 @@
-"""`ctr-demo`: start the simulated robot, drive it along a scripted joint trajectory over DDS, print tip positions.
+"""`ctr-sim-demo`: start the simulated robot, drive it along a scripted joint trajectory over DDS, print tip positions.
 
 Everything runs in one process (one executor), but the script talks to the simulator only through
 the `joint_commands`, `joint_states` and `tip_pose` topics, as any other node would.
@@ -35,7 +35,7 @@ def waypoints(robot) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="ctr-demo", description=__doc__)
+    ap = argparse.ArgumentParser(prog="ctr-sim-demo", description=__doc__)
     ap.add_argument("--robot", default="rig_3tube")
     ap.add_argument("--model", default="constant_curvature")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds allowed for the whole trajectory")
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_node(client)
     t_end = time.monotonic() + args.timeout
     ok = True
-    print(f"ctr-demo: simulated '{sim.robot.name}' ({sim.model.name}); tip positions reported on tip_pose, mm")
+    print(f"ctr-sim-demo: simulated '{sim.robot.name}' ({sim.model.name}); tip positions reported on tip_pose, mm")
     print(f"{'waypoint':>8} {'t s':>6} {'x':>8} {'y':>8} {'z':>8}   commanded q")
     t0 = time.monotonic()
     try:
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                         ex.spin_once(timeout_sec=0.01)
                     break
             else:
-                print("ctr-demo: timed out waiting for the simulator", file=sys.stderr)
+                print("ctr-sim-demo: timed out waiting for the simulator", file=sys.stderr)
                 ok = False
                 break
             tip = state["tip"] * 1e3

@@ -1,0 +1,167 @@
+"""`ctr-demo` (what `make demo` runs): a simulated CTR follows the thesis circle and line under the policy.
+
+Brings up the simulated robot, the policy node (shipped policy, closed loop, 100 Hz) and the path
+node, all real nodes talking over DDS in one process with one executor; prints tracking error,
+achieved control rate, target-to-command latency and policy inference time, and writes a PNG of
+desired vs achieved paths. Exit status 0 when the run completed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(results), 3, figsize=(13, 4.2 * len(results)), squeeze=False)
+    for row, (name, r) in enumerate(results.items()):
+        d, a = np.array(r["desired"]) * 1e3, np.array(r["achieved"]) * 1e3
+        for col, (i, j, lab) in enumerate(((0, 1, "x-y"), (0, 2, "x-z"), (1, 2, "y-z"))):
+            ax = axes[row, col]
+            ax.plot(d[:, i], d[:, j], "k--", lw=1.5, label="desired")
+            ax.plot(a[:, i], a[:, j], "C1", lw=1.2, label="achieved tip")
+            ax.set_xlabel(f"{'xyz'[i]} (mm)")
+            ax.set_ylabel(f"{'xyz'[j]} (mm)")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"{name}: {lab}  (mean {r['mean_error_mm']:.3f} mm, max {r['max_error_mm']:.3f} mm)")
+            ax.grid(alpha=0.3)
+        axes[row, 0].legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
+    """Send the path's first point until the policy reports it reached; returns the time taken."""
+    from geometry_msgs.msg import PointStamped
+
+    t0 = time.monotonic()
+    msg = PointStamped()
+    msg.header.frame_id = "ctr_base"
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in point)
+    last = 0.0
+    while time.monotonic() - t0 < timeout:
+        if time.monotonic() - last > 0.1:
+            msg.header.stamp = mon.get_clock().now().to_msg()
+            pub.publish(msg)
+            last = time.monotonic()
+        ex.spin_once(timeout_sec=0.005)
+        if pol.state == "reached" and pol.target is not None and np.linalg.norm(pol.target - point) < 1e-9:
+            break
+    return time.monotonic() - t0
+
+
+def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ...] = ("circle", "line"),
+        speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False) -> dict:
+    """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    import rclpy
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from ctr_sim.sim_node import SimNode
+    from ctr_teleop.path_node import PathNode, make_path
+
+    from .policy_node import PolicyNode
+
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    sim = SimNode(context=ctx)
+    pol = PolicyNode(context=ctx, parameter_overrides=[Parameter("policy", value=policy),
+                                                       Parameter("mode", value=mode)])
+    mon = rclpy.create_node("ctr_demo_monitor", context=ctx)
+    state: dict = {"tip": None, "target": None, "commands": 0}
+    mon.create_subscription(PoseStamped, "tip_pose", lambda m: state.__setitem__(
+        "tip", np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])), 10)
+    mon.create_subscription(PointStamped, "target", lambda m: state.__setitem__(
+        "target", np.array([m.point.x, m.point.y, m.point.z])), 10)
+    mon.create_subscription(JointState, "joint_commands", lambda m: state.__setitem__(
+        "commands", state["commands"] + 1), 100)
+    for n in (sim, pol, mon):
+        ex.add_node(n)
+    results: dict = {}
+    summary: dict = {"policy": policy, "mode": mode, "speed_mm_s": speed * 1e3}
+    try:
+        start_pub = mon.create_publisher(PointStamped, "target", 10)
+        for name in paths:
+            path = make_path(name, speed, False)
+            t_reach = _reach_start(ex, mon, start_pub, pol, path.at(0.0), timeout=30.0)
+            path_node = PathNode(context=ctx, parameter_overrides=[
+                Parameter("path", value=name), Parameter("speed", value=speed),
+                Parameter("start_delay", value=settle)])
+            ex.add_node(path_node)
+            say(f"ctr-demo: {name}: {path.length * 1e3:.1f} mm at {speed * 1e3:g} mm/s "
+                f"(start reached in {t_reach:.1f} s)")
+            desired, achieved = [], []
+            c0, t_start = None, None
+            end = time.monotonic() + settle + path_node.path.duration + 30.0
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.002)
+                t = path_node.elapsed()
+                if t < 0 or state["tip"] is None or state["target"] is None:
+                    continue
+                if c0 is None:
+                    c0, t_start = state["commands"], time.monotonic()
+                if t > path_node.path.duration:
+                    break
+                if not desired or not np.array_equal(desired[-1], state["target"]):
+                    desired.append(state["target"].copy())
+                    achieved.append(state["tip"].copy())
+            rate = (state["commands"] - c0) / max(time.monotonic() - t_start, 1e-9) if c0 is not None else 0.0
+            err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
+            results[name] = {"desired": desired, "achieved": achieved, "mean_error_mm": float(err.mean()),
+                             "max_error_mm": float(err.max()), "control_rate_hz": rate, "samples": len(err)}
+            say(f"  mean tracking error {err.mean():.3f} mm, max {err.max():.3f} mm over {len(err)} targets; "
+                f"control rate {rate:.1f} Hz")
+            ex.remove_node(path_node)
+            path_node.destroy_node()
+        stats = pol.stats()
+    finally:
+        ex.shutdown()
+        for n in (sim, pol, mon):
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    summary.update({k: {kk: vv for kk, vv in v.items() if kk not in ("desired", "achieved")}
+                    for k, v in results.items()})
+    summary.update(stats)
+    say(f"  target-to-command latency p50 {stats['latency_p50_ms']:.2f} ms, p99 {stats['latency_p99_ms']:.2f} ms; "
+        f"policy inference {stats['inference_mean_ms']:.3f} ms mean, {stats['inference_p99_ms']:.3f} ms p99")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        _plot(results, out / "demo_paths.png")
+        (out / "demo_summary.json").write_text(json.dumps(summary, indent=2))
+        say(f"  wrote {out / 'demo_paths.png'} and {out / 'demo_summary.json'}")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="ctr-demo", description=__doc__)
+    ap.add_argument("--policy", default="shipped", help="training folder, 'shipped', or 'dls' (no learning)")
+    ap.add_argument("--mode", default="closed_loop", choices=["closed_loop", "hybrid", "model_ik"])
+    ap.add_argument("--paths", default="circle,line")
+    ap.add_argument("--speed", type=float, default=0.005, help="target speed along the path (m/s)")
+    ap.add_argument("--out", type=Path, default=Path("runs/demo"))
+    args = ap.parse_args(argv)
+    t0 = time.monotonic()
+    run(args.policy, args.mode, tuple(args.paths.split(",")), args.speed, out=args.out)
+    print(f"ctr-demo: done in {time.monotonic() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

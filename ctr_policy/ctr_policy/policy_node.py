@@ -1,0 +1,231 @@
+"""`policy_node`: Cartesian targets -> joint commands through a trained policy, in closed loop with the robot.
+
+Subscribes `target` (PointStamped, frame ctr_base), `joint_states`, `tip_pose`; publishes
+`joint_commands` (always feasible) and `/diagnostics` (state: idle, tracking, reached, unreachable,
+stale input; current error; latency and inference time). Service `stop` (std_srvs/Trigger).
+Targets with NaN/inf or another frame are rejected; targets outside the reachable workspace are
+moved to the nearest reachable point (`out_of_workspace: clamp`) or rejected (`reject`), and the
+operator is told which. Stale joint_states or tip_pose stop the commanding until they return.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ctr_description.joints import JointInputError, q_from_named
+from ctr_description.ros_common import ERROR, OK, WARN, diagnostic_array, joint_state, status
+from ctr_sim.node_params import NodeConfigError, run_node
+from ctr_sim.workspace import Workspace
+
+from .closed_loop import MODES, Tracker, make_tracker_controller
+
+IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
+
+
+class PolicyNode(Node):
+    """`ros2 run ctr_policy policy_node`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("ctr_policy", **kwargs)
+        p = {k: self.declare_parameter(k, v).value for k, v in {
+            "robot": "rig_3tube", "model": "constant_curvature", "policy": "shipped", "mode": "closed_loop",
+            "rate": 100.0, "tolerance": 0.001, "step_limit": 3000, "stale_timeout": 0.5,
+            "out_of_workspace": "clamp", "frame_id": "ctr_base"}.items()}
+        if p["mode"] not in MODES:
+            raise NodeConfigError(f"parameter mode={p['mode']!r}: choose one of {MODES}")
+        if p["out_of_workspace"] not in ("clamp", "reject"):
+            raise NodeConfigError(f"parameter out_of_workspace={p['out_of_workspace']!r}: 'clamp' or 'reject'")
+        if not p["rate"] > 0 or not p["tolerance"] > 0 or not p["stale_timeout"] > 0:
+            raise NodeConfigError("parameters rate, tolerance and stale_timeout must be > 0")
+        try:
+            controller = make_tracker_controller(p["policy"], p["mode"])
+            self.tracker = Tracker(controller, p["mode"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise NodeConfigError(f"parameter policy={p['policy']!r}: cannot load it: {exc}") from None
+        self.robot = self.tracker.robot
+        if self.robot.name != p["robot"] and p["robot"] not in (self.robot.source, ""):
+            self.get_logger().warning(f"policy was trained on '{self.robot.name}', parameter robot={p['robot']!r}")
+        self.workspace = Workspace.for_robot(self.robot, p["model"])
+        self.p = p
+        self.q: np.ndarray | None = None
+        self.tip: np.ndarray | None = None
+        self.q_time = self.tip_time = -1e9
+        self.target: np.ndarray | None = None
+        self.target_stamp: Time | None = None
+        self.answered = True
+        self.state = IDLE
+        self.error = float("nan")
+        self.steps_on_target = 0
+        self.count_anchor: np.ndarray | None = None
+        self.last_command: np.ndarray | None = None
+        self.latencies: deque[float] = deque(maxlen=5000)
+        self.compute: deque[float] = deque(maxlen=5000)
+        self.notes: deque[tuple[int, str]] = deque(maxlen=1)
+        self.cmd_pub = self.create_publisher(JointState, "joint_commands", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(PointStamped, "target", self.on_target, 10)
+        self.create_subscription(JointState, "joint_states", self.on_joints, 10)
+        self.create_subscription(PoseStamped, "tip_pose", self.on_tip, 10)
+        self.create_service(Trigger, "stop", self.on_stop)
+        self.period = 1.0 / float(p["rate"])
+        self.last_command_time = -1e9
+        self.create_timer(self.period, self.on_timer)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f"policy node: {p['mode']} with {type(controller).__name__} ({p['policy']}) "
+                               f"on '{self.robot.name}' at {p['rate']:g} Hz")
+
+    # --- inputs -------------------------------------------------------------------------------
+    def on_joints(self, msg: JointState) -> None:
+        try:
+            self.q = q_from_named(self.robot, msg.name, msg.position)
+            self.q_time = time.monotonic()
+        except JointInputError as exc:
+            self.report(ERROR, f"joint_states dropped: {exc}")
+
+    def on_tip(self, msg: PoseStamped) -> None:
+        tip = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+        if not np.all(np.isfinite(tip)):
+            self.report(ERROR, "tip_pose dropped: non-finite position")
+            return
+        self.tip = tip
+        self.tip_time = time.monotonic()
+
+    def on_target(self, msg: PointStamped) -> None:
+        p = np.array([msg.point.x, msg.point.y, msg.point.z])
+        if not np.all(np.isfinite(p)):
+            self.report(ERROR, f"target rejected: non-finite coordinates {p.tolist()}")
+            return
+        if msg.header.frame_id != self.p["frame_id"]:
+            self.report(ERROR, f"target rejected: frame '{msg.header.frame_id}' is not '{self.p['frame_id']}' "
+                        "(no transforms are applied)")
+            return
+        if not self.workspace.contains(p):
+            if self.p["out_of_workspace"] == "reject":
+                self.state = UNREACHABLE
+                self.report(WARN, f"target {np.round(p * 1e3, 2).tolist()} mm is outside the reachable workspace: "
+                            "rejected (out_of_workspace=reject); holding the previous target")
+                return
+            q = self.workspace.nearest(p)
+            self.report(WARN, f"target {np.round(p * 1e3, 2).tolist()} mm is outside the reachable workspace: "
+                        f"moved to the nearest reachable point {np.round(q * 1e3, 2).tolist()} mm")
+            p = q
+        new_goal = self.target is None or np.linalg.norm(p - self.target) > 0.0
+        self.target = p
+        self.target_stamp = Time.from_msg(msg.header.stamp)
+        if new_goal:
+            self.answered = False
+            self.on_tick()  # answer at once: target-to-command latency is not bound to the tick rate
+
+    def on_stop(self, request, response):
+        self.target = None
+        self.state = IDLE
+        if self.q is not None:
+            self.publish_command(self.q)  # hold where the robot is
+        response.success = True
+        response.message = "stopped: holding the current configuration until a new target arrives"
+        return response
+
+    # --- control ------------------------------------------------------------------------------
+    def inputs_fresh(self) -> bool:
+        now = time.monotonic()
+        return self.q is not None and self.tip is not None and max(now - self.q_time, now - self.tip_time) <= float(
+            self.p["stale_timeout"])
+
+    def on_timer(self) -> None:
+        # a command sent within this period (answering a new target) stands for this tick
+        if time.monotonic() - self.last_command_time >= 0.9 * self.period:
+            self.on_tick()
+
+    def on_tick(self) -> None:
+        if self.target is None:
+            return
+        if not self.inputs_fresh():
+            if self.state != STALE_INPUT:
+                self.state = STALE_INPUT
+                missing = [n for n, t in (("joint_states", self.q_time), ("tip_pose", self.tip_time))
+                           if time.monotonic() - t > float(self.p["stale_timeout"])]
+                self.report(ERROR, f"stale input ({', '.join(missing)} older than {self.p['stale_timeout']} s): "
+                            "stopped commanding")
+            return
+        if self.state == STALE_INPUT:
+            self.report(OK, "inputs fresh again: tracking resumed")
+        err = float(np.linalg.norm(self.target - self.tip))
+        self.error = err
+        if self.count_anchor is None or err <= self.p["tolerance"] or (
+                np.linalg.norm(self.target - self.count_anchor) > self.p["tolerance"]):
+            self.steps_on_target = 0
+            self.count_anchor = self.target.copy()
+        if err <= self.p["tolerance"]:
+            self.state = REACHED
+        elif self.steps_on_target >= int(self.p["step_limit"]):
+            if self.state != UNREACHABLE:
+                self.state = UNREACHABLE
+                self.report(WARN, f"target not reached within {self.p['step_limit']} steps (error "
+                            f"{err * 1e3:.2f} mm): holding; a new target resumes tracking")
+            return
+        else:
+            self.state = TRACKING
+        if self.p["mode"] == "model_ik" and self.answered and self.last_command is not None:
+            self.publish_command(self.last_command)
+            return
+        res = self.tracker.step(self.q, self.tip, self.target)
+        self.compute.append(res.compute_s)
+        self.steps_on_target += 1
+        self.publish_command(res.command)
+
+    def publish_command(self, q: np.ndarray) -> None:
+        stamp = self.get_clock().now()
+        self.cmd_pub.publish(joint_state(self.robot, stamp.to_msg(), q))
+        self.last_command = q
+        self.last_command_time = time.monotonic()
+        if not self.answered and self.target_stamp is not None:
+            self.latencies.append((stamp - self.target_stamp).nanoseconds * 1e-9)
+            self.answered = True
+
+    # --- reporting ----------------------------------------------------------------------------
+    def report(self, level: int, text: str) -> None:
+        if level == ERROR:
+            self.get_logger().error(text)
+        elif level == WARN:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+        self.notes.append((level, text))
+        self.publish_diagnostics()
+
+    def stats(self) -> dict[str, float]:
+        """Latency (target stamp -> first command) and controller time percentiles, in ms."""
+        lat = np.array(self.latencies) * 1e3
+        comp = np.array(self.compute) * 1e3
+        def pct(a, q):
+            return (float(np.percentile(a, q)) if len(a) else float("nan"))
+        return {"latency_p50_ms": pct(lat, 50), "latency_p99_ms": pct(lat, 99),
+                "inference_mean_ms": float(comp.mean()) if len(comp) else float("nan"),
+                "inference_p99_ms": pct(comp, 99)}
+
+    def publish_diagnostics(self) -> None:
+        level = {STALE_INPUT: ERROR, UNREACHABLE: WARN}.get(self.state, OK)
+        note_level, note = self.notes[-1] if self.notes else (OK, "")
+        st = status(f"{self.get_name()}: policy", max(level, note_level) if note else level,
+                    f"{self.state}" + (f"; {note}" if note else ""), hardware_id=self.robot.name,
+                    state=self.state, error_mm=round(self.error * 1e3, 4), mode=self.p["mode"],
+                    **{k: round(v, 4) for k, v in self.stats().items()})
+        self.notes.clear()
+        self.diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), [st]))
+
+
+def main(args=None) -> None:
+    run_node(PolicyNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+"""`ctr-demo` (what `make demo` runs): real nodes over DDS, summary, PNG, exit 0 — run as a user would."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from ctr_policy.controllers import SHIPPED_POLICY
+
+BIN = Path(sys.executable).parent
+
+
+def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env):
+    policy = "shipped" if (SHIPPED_POLICY / "model.zip").exists() else "dls"
+    r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path)],
+                       env=ros_env, capture_output=True, text=True, timeout=170)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    s = json.loads((tmp_path / "demo_summary.json").read_text())
+    for path in ("circle", "line"):
+        assert s[path]["samples"] > 100
+        assert s[path]["mean_error_mm"] < 1.0, s  # closed loop on the real nodes keeps the tip on the path
+        assert 50 < s[path]["control_rate_hz"] < 130  # ~100 Hz, not doubled by target-triggered commands
+    assert s["latency_p50_ms"] > 0 and s["inference_mean_ms"] > 0
+    png = tmp_path / "demo_paths.png"
+    assert png.stat().st_size > 20_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "target-to-command latency" in r.stdout

@@ -1,0 +1,112 @@
+"""The policy node in closed loop with the simulated robot, over DDS: reach, bad targets, stale input, stop."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ctr_description import constraints as C
+from ctr_description import load_robot
+from ctr_policy.controllers import SHIPPED_POLICY
+from ctr_policy.policy_node import PolicyNode
+from ctr_sim.kinematics import ConstantCurvature
+from ctr_sim.sim_node import SimNode
+
+RIG = load_robot("rig_3tube")
+POLICIES = ["dls"] + (["shipped"] if (SHIPPED_POLICY / "model.zip").exists() else [])
+
+
+class Loop:
+    def __init__(self, ros, policy="dls", mode="closed_loop", **params):
+        over = [Parameter("policy", value=policy), Parameter("mode", value=mode)]
+        over += [Parameter(k, value=v) for k, v in params.items()]
+        self.sim = ros.add(SimNode(context=ros.context))
+        self.policy = ros.add(PolicyNode(context=ros.context, parameter_overrides=over))
+        self.probe = ros.node("loop_probe")
+        self.commands: list[JointState] = []
+        self.diags: list[DiagnosticArray] = []
+        self.probe.create_subscription(JointState, "joint_commands", self.commands.append, 100)
+        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, 100)
+        self.target_pub = self.probe.create_publisher(PointStamped, "target", 10)
+        assert ros.wait_for(lambda: self.policy.inputs_fresh() and self.target_pub.get_subscription_count() >= 1)
+        self.ros = ros
+
+    def send(self, p, frame="ctr_base"):
+        m = PointStamped()
+        m.header.frame_id = frame
+        m.header.stamp = self.probe.get_clock().now().to_msg()
+        m.point.x, m.point.y, m.point.z = (float(v) for v in p)
+        self.target_pub.publish(m)
+
+    def diag_text(self) -> str:
+        return " | ".join(st.message for d in self.diags for st in d.status)
+
+
+def reachable_target(seed=0):
+    """The tip of a random feasible configuration a few mm/degrees from the simulator's start (home)."""
+    rng = np.random.default_rng(seed)
+    home = C.project(RIG, RIG.home_configuration)
+    q = C.project(RIG, home + rng.uniform(-1, 1, 6) * [0.012, 0.006, 0.004, 0.6, 0.6, 0.6])
+    return ConstantCurvature(RIG).tip_position(q)
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_a_target_is_reached_and_every_command_is_feasible(ros, policy):
+    loop = Loop(ros, policy=policy)
+    goal = reachable_target(3)
+    loop.send(goal)
+    assert ros.wait_for(lambda: loop.policy.state == "reached", timeout=30), (loop.policy.state, loop.policy.error)
+    tip = loop.sim.model.tip_position(loop.sim.q)
+    assert np.linalg.norm(tip - goal) <= 1e-3
+    qs = np.array([[c.position[list(c.name).index(n)] for n in RIG.joint_names] for c in loop.commands])
+    assert len(qs) > 0 and C.is_feasible(RIG, qs).all()
+    assert ros.wait_for(lambda: "reached" in loop.diag_text())
+
+
+def test_nan_wrong_frame_and_unreachable_targets(ros):
+    loop = Loop(ros, out_of_workspace="clamp")
+    loop.send([np.nan, 0.0, 0.05])
+    loop.send(reachable_target(1), frame="world")
+    assert ros.wait_for(lambda: "non-finite" in loop.diag_text() and "frame 'world'" in loop.diag_text())
+    assert loop.policy.target is None and not loop.commands  # nothing commanded
+    far = np.array([0.0, 0.0, 0.3])
+    loop.send(far)
+    assert ros.wait_for(lambda: "moved to the nearest reachable point" in loop.diag_text())
+    assert loop.policy.workspace.contains(loop.policy.target)
+    assert np.linalg.norm(loop.policy.target - far) > 0.1
+
+
+def test_unreachable_target_rejected_when_asked(ros):
+    loop = Loop(ros, out_of_workspace="reject")
+    loop.send([0.0, 0.0, 0.3])
+    assert ros.wait_for(lambda: "rejected (out_of_workspace=reject)" in loop.diag_text())
+    assert loop.policy.state == "unreachable" and loop.policy.target is None
+
+
+def test_stale_input_stops_commanding_and_stop_service(ros):
+    loop = Loop(ros)
+    goal = reachable_target(5)
+    loop.send(goal)
+    assert ros.wait_for(lambda: len(loop.commands) > 3)
+    ros.executor.remove_node(loop.sim)  # the robot goes silent
+    assert ros.wait_for(lambda: loop.policy.state == "stale input", timeout=5)
+    n = len(loop.commands)
+    time.sleep(0.5)
+    assert len(loop.commands) == n  # no commands while inputs are stale
+    assert "stale input" in loop.diag_text()
+    ros.executor.add_node(loop.sim)
+    assert ros.wait_for(lambda: loop.policy.state in ("tracking", "reached"), timeout=5)
+    stop = loop.probe.create_client(Trigger, "stop")
+    assert stop.wait_for_service(timeout_sec=5)
+    fut = stop.call_async(Trigger.Request())
+    assert ros.wait_for(fut.done) and fut.result().success
+    n = len(loop.commands)
+    time.sleep(0.3)
+    assert loop.policy.state == "idle" and len(loop.commands) <= n + 1
