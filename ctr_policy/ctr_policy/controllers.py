@@ -1,0 +1,194 @@
+"""Controllers run by the evaluation protocols: trained policies, Jacobian pseudo-inverse, constrained DLS, hybrid.
+
+A controller maps the batched state of a ReachCore (joints, tip, goal, goal velocity) to joint
+increments Δq (N, 2n). `constrained` says whether the runner projects q + Δq onto the feasible
+set (every controller but the thesis' Jacobian law, which knows no joint limits).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ctr_sim.envs.core import ReachCore
+
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "rig_3tube_ppo"
+
+
+def numerical_jacobian(model, q: np.ndarray, h_trans: float = 1e-6, h_rot: float = 1e-5) -> np.ndarray:
+    """Position Jacobians (N, 3, 2n) of the tip by central differences, one batched FK call."""
+    q = np.atleast_2d(q)
+    nj = q.shape[1]
+    h = np.array([h_trans] * (nj // 2) + [h_rot] * (nj // 2))
+    d = np.eye(nj) * h
+    qq = np.concatenate([q[:, None, :] + d[None], q[:, None, :] - d[None]], axis=1)
+    p = model.tip_position(qq.reshape(-1, nj)).reshape(q.shape[0], 2 * nj, 3)
+    return ((p[:, :nj] - p[:, nj:]) / (2 * h)[None, :, None]).transpose(0, 2, 1)
+
+
+def damped_pinv_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
+    """Batched damped least squares Jᵀ(JJᵀ + λ²I)⁻¹e: (N,3,m), (N,3) -> (N,m)."""
+    JJt = J @ J.transpose(0, 2, 1) + (damping**2) * np.eye(J.shape[1])[None]
+    return (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, e[..., None]))[..., 0]
+
+
+class Controller:
+    """Base class: name, whether its commands are projected onto the joint constraints, and delta()."""
+
+    name = "controller"
+    constrained = True
+    env_config: dict[str, Any] | None = None  # observation settings a learned controller needs
+    obs_tolerance: float | None = None
+
+    def delta(self, core: ReachCore) -> np.ndarray:
+        """Joint increments (N, 2n) for the current batched state."""
+        raise NotImplementedError
+
+
+class JacobianController(Controller):
+    """Thesis eq. 3.12: q̇ = J⁺[ẋ_d + K(x_d - x)], K = 2I, integrated over dt, no joint limits."""
+
+    name = "jacobian"
+    constrained = False
+
+    def __init__(self, gain: float = 2.0, dt: float = 0.1):
+        self.gain = gain
+        self.dt = dt
+
+    def delta(self, core: ReachCore) -> np.ndarray:
+        J = numerical_jacobian(core.model, core.q)
+        xdot = getattr(core, "goal_velocity", np.zeros_like(core.goal))
+        v = xdot + self.gain * (core.goal - core.tip_meas)
+        return self.dt * (np.linalg.pinv(J) @ v[..., None])[..., 0]
+
+
+class DLSController(Controller):
+    """Damped least squares in step-limit units, clipped to the per-step limits, constraint-aware.
+
+    Joints are scaled by their per-step limits (so metres and radians weigh alike); the step is
+    scaled down to fit the limits; translations the constraints block are removed and the step
+    re-solved once, and the runner projects the result onto the feasible set.
+    """
+
+    name = "dls"
+
+    def __init__(self, damping: float = 1e-5, gain: float = 1.0):
+        self.damping = damping
+        self.gain = gain
+
+    def delta(self, core: ReachCore) -> np.ndarray:
+        from ctr_description.constraints import project
+
+        S = core.step_limits
+        J = numerical_jacobian(core.model, core.q) * S[None, None, :]
+        e = self.gain * (core.goal - core.tip_meas)
+        e = e + getattr(core, "goal_velocity", 0.0)
+        a = self._solve(J, e)
+        applied = project(core.robot, core.q + a * S) - core.q
+        blocked = np.abs(applied - a * S) > 0.5 * np.abs(a * S) + 1e-12
+        blocked[:, core.nt:] = False
+        if blocked.any():
+            rows = np.flatnonzero(blocked.any(axis=1))
+            Jb = J[rows] * (~blocked[rows])[:, None, :]
+            a[rows] = self._solve(Jb, e[rows])
+        return a * S
+
+    def _solve(self, J: np.ndarray, e: np.ndarray) -> np.ndarray:
+        a = damped_pinv_step(J, e, self.damping)
+        return a / np.maximum(1.0, np.max(np.abs(a), axis=1, keepdims=True))
+
+
+class PolicyController(Controller):
+    """A trained SB3 policy with its observation normalisation, acting deterministically."""
+
+    name = "policy"
+
+    def __init__(self, model, env_config: dict[str, Any], norm: dict[str, Any] | None, obs_tolerance: float | None):
+        self.model = model
+        self.env_config = env_config
+        self.norm = norm
+        self.obs_tolerance = obs_tolerance
+
+    @staticmethod
+    def _final_tolerance(env_cfg: dict[str, Any]) -> float | None:
+        from ctr_sim.envs.tolerance import ToleranceSchedule
+
+        return ToleranceSchedule.from_any(env_cfg.get("tolerance")).final
+
+    @classmethod
+    def from_dir(cls, path: str | Path | None = None, device: str = "cpu") -> PolicyController:
+        """Load a training output folder (model.zip, normalization.json, config.yaml); default: shipped."""
+        from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+
+        p = Path(path) if path is not None else SHIPPED_POLICY
+        if p.suffix == ".zip":
+            p = p.parent
+        cfg = yaml.safe_load((p / "config.yaml").read_text())
+        algo = {"ppo": PPO, "a2c": A2C, "sac": SAC, "td3": TD3, "ddpg": DDPG}[cfg["algo"].lower()]
+        model = algo.load(str(p / "model.zip"), device=device)
+        norm = json.loads((p / "normalization.json").read_text()) if (p / "normalization.json").exists() else None
+        env_cfg = dict(cfg.get("env", {}))
+        return cls(model, env_cfg, norm, cls._final_tolerance(env_cfg))
+
+    @classmethod
+    def from_model(cls, model, venv, cfg: dict[str, Any]) -> PolicyController:
+        """Wrap a model being trained, with the live normalisation statistics of its VecNormalize."""
+        norm = None
+        if hasattr(venv, "obs_rms") and getattr(venv, "norm_obs", False) and not isinstance(venv.obs_rms, dict):
+            norm = {"mean": venv.obs_rms.mean.copy(), "var": venv.obs_rms.var.copy(),
+                    "epsilon": venv.epsilon, "clip_obs": venv.clip_obs, "norm_obs": True}
+        env_cfg = dict(cfg.get("env", {}))
+        base = venv.venv if hasattr(venv, "venv") else venv
+        # The tolerance feature must lie where training has been (its normalisation is learnt from it).
+        return cls(model, env_cfg, norm, base.core.current_tolerance())
+
+    def normalise(self, obs: np.ndarray) -> np.ndarray:
+        """Apply the training-time observation normalisation."""
+        if not self.norm or not self.norm.get("norm_obs", True):
+            return obs
+        mean, var = np.asarray(self.norm["mean"]), np.asarray(self.norm["var"])
+        z = (obs - mean) / np.sqrt(var + self.norm["epsilon"])
+        return np.clip(z, -self.norm["clip_obs"], self.norm["clip_obs"]).astype(np.float32)
+
+    def delta(self, core: ReachCore) -> np.ndarray:
+        obs = self.normalise(core.observation())
+        a, _ = self.model.predict(obs, deterministic=True)
+        return core.action_to_delta(a)
+
+
+class HybridController(Controller):
+    """The policy until the tip is within `switch` of the goal, then constrained DLS on the model."""
+
+    name = "hybrid"
+
+    def __init__(self, policy: PolicyController, switch: float = 1e-3, dls: DLSController | None = None):
+        self.policy = policy
+        self.switch = switch
+        self.dls = dls or DLSController()
+        self.env_config = policy.env_config
+        self.obs_tolerance = policy.obs_tolerance
+
+    def delta(self, core: ReachCore) -> np.ndarray:
+        err = np.linalg.norm(core.goal - core.tip_meas, axis=1)
+        near = err < self.switch
+        out = self.policy.delta(core)
+        if near.any():
+            out[near] = self.dls.delta(core)[near]
+        return out
+
+
+def make_controller(name: str, policy: str | Path | None = None) -> Controller:
+    """Controller by name: policy, jacobian, dls or hybrid (policy path default: the shipped one)."""
+    if name == "policy":
+        return PolicyController.from_dir(policy)
+    if name == "jacobian":
+        return JacobianController()
+    if name == "dls":
+        return DLSController()
+    if name == "hybrid":
+        return HybridController(PolicyController.from_dir(policy))
+    raise ValueError(f"unknown controller {name!r}; choose policy, jacobian, dls or hybrid")

@@ -1,0 +1,184 @@
+"""`ctr-eval`: run controllers through the thesis protocols on seeded targets; JSON, Markdown and PNG out."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import protocols
+from .controllers import SHIPPED_POLICY, make_controller
+
+CONTROLLERS = ("policy", "jacobian", "dls", "hybrid")
+PROTOCOLS = ("targeting", "path", "precision")
+
+
+def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
+             seed: int = 0, starts: int = 10, progress: bool = True) -> dict[str, Any]:
+    """Metrics per controller and protocol, plus raw errors and paths for the plots."""
+    from tqdm import tqdm
+
+    results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
+                               "controllers": {}}
+    raw: dict[str, Any] = {}
+    jobs = [(c, p) for c in controllers for p in protocol_names]
+    for cname, pname in tqdm(jobs, desc="ctr-eval", disable=not progress):
+        ctrl = make_controller(cname, policy)
+        t0 = time.perf_counter()
+        entry = results["controllers"].setdefault(cname, {})
+        if pname == "targeting":
+            r = protocols.targeting(ctrl, targets, seed, latency=True)
+            entry["targeting"] = r["metrics"]
+            raw[(cname, "targeting")] = r
+        elif pname == "precision":
+            r = protocols.precision(ctrl, targets, seed, latency=True)
+            entry["precision"] = r["metrics"]
+            raw[(cname, "precision")] = r
+        else:
+            entry["path"] = {}
+            for kind in ("line", "circle"):
+                r = protocols.path_following(ctrl, kind, starts, seed)
+                entry["path"][kind] = r["metrics"]
+                raw[(cname, f"path_{kind}")] = r
+            m = [entry["path"][k]["mean_error_mm"] for k in ("line", "circle")]
+            entry["path"]["mean_error_mm"] = float(np.mean(m))
+        entry.setdefault("wall_s", {})[pname] = time.perf_counter() - t0
+    return {"results": results, "raw": raw}
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """A Markdown table of the metrics."""
+    lines = [f"# ctr-eval (seed {results['seed']}, {results['targets']} targets)", "",
+             "| controller | protocol | success | mean ± sd (mm) | median | p95 | max | mean length | ms/step |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for c, protos in results["controllers"].items():
+        for p, m in protos.items():
+            if p == "wall_s":
+                continue
+            rows = [(p, m)] if p != "path" else [(f"path/{k}", m[k]) for k in ("line", "circle")]
+            for name, mm in rows:
+                tol = mm.get("success_tolerance_mm")
+                lines.append(
+                    f"| {c} | {name} | {100 * mm['success_rate']:.1f} % (< {tol:g} mm) | "
+                    f"{mm['mean_error_mm']:.3f} ± {mm['sd_error_mm']:.3f} | {mm['median_error_mm']:.3f} | "
+                    f"{mm['p95_error_mm']:.3f} | {mm['max_error_mm']:.3f} | "
+                    f"{mm.get('mean_episode_length', mm.get('steps_per_waypoint', float('nan'))):.2f} | "
+                    f"{mm.get('compute_ms_per_step', mm.get('compute_ms_per_step_batched', float('nan'))):.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plots(raw: dict[str, Any], report: Path, policy: str | None) -> list[str]:
+    """Box plots and histograms of final errors, 3D desired vs achieved paths, training curves (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for proto in ("targeting", "precision"):
+        items = [(c, np.asarray(r["errors_m"]) * 1e3) for (c, p), r in raw.items() if p == proto]
+        if not items:
+            continue
+        fig, ax = plt.subplots(1, 1 + len(items), figsize=(4 * (1 + len(items)), 3.5))
+        ax[0].boxplot([e for _, e in items], tick_labels=[c for c, _ in items])
+        ax[0].set_yscale("log")
+        ax[0].set_ylabel("final error (mm)")
+        ax[0].set_title(f"{proto}: final error")
+        for a, (c, e) in zip(ax[1:], items, strict=True):
+            a.hist(e, bins=40)
+            a.set_xlabel("final error (mm)")
+            a.set_title(c)
+        fig.tight_layout()
+        f = report / f"{proto}_errors.png"
+        fig.savefig(f, dpi=90)
+        plt.close(fig)
+        written.append(str(f))
+    for (c, p), r in raw.items():
+        if not p.startswith("path_"):
+            continue
+        fig = plt.figure(figsize=(5, 5))
+        ax = fig.add_subplot(projection="3d")
+        d, a = np.asarray(r["desired"]) * 1e3, np.asarray(r["achieved"]) * 1e3
+        for i in range(min(len(d), 3)):
+            ax.plot(*d[i].T, "k--", lw=1, label="desired" if i == 0 else None)
+            ax.plot(*a[i].T, "-", lw=1.5, label="achieved" if i == 0 else None)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_zlabel("z (mm)")
+        ax.legend()
+        ax.set_title(f"{c}: {p[5:]}")
+        f = report / f"{c}_{p}.png"
+        fig.savefig(f, dpi=90)
+        plt.close(fig)
+        written.append(str(f))
+    mfile = Path(policy or SHIPPED_POLICY) / "metrics.json"
+    if mfile.exists():
+        ev = json.loads(mfile.read_text()).get("evaluations", [])
+        if ev:
+            t = [r["timesteps"] for r in ev]
+            fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
+            ax[0].plot(t, [r["success_rate"] for r in ev])
+            ax[0].set_title("success rate (< 1 mm)")
+            ax[1].semilogy(t, [r["mean_error_mm"] for r in ev])
+            ax[1].set_title("mean final error (mm)")
+            ax[2].plot(t, [r["mean_episode_length"] for r in ev])
+            ax[2].set_title("mean episode length")
+            for a in ax:
+                a.set_xlabel("environment steps")
+            fig.tight_layout()
+            f = report / "training_curves.png"
+            fig.savefig(f, dpi=90)
+            plt.close(fig)
+            written.append(str(f))
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point of ctr-eval."""
+    ap = argparse.ArgumentParser(prog="ctr-eval", description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="policy",
+                    help=f"one of {CONTROLLERS}, a comma-separated list, or 'all'")
+    ap.add_argument("--policy", help="trained policy folder (default: the shipped policy)")
+    ap.add_argument("--protocol", default="targeting", help=f"one of {PROTOCOLS}, a comma-separated list, or 'all'")
+    ap.add_argument("--targets", type=int, default=500)
+    ap.add_argument("--starts", type=int, default=10, help="path following: starts per path kind")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="write the metrics here")
+    ap.add_argument("--report", help="folder for the Markdown table and PNG plots")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    ctrls = list(CONTROLLERS) if args.controller == "all" else args.controller.split(",")
+    protos = list(PROTOCOLS) if args.protocol == "all" else args.protocol.split(",")
+    for c in ctrls:
+        if c not in CONTROLLERS:
+            ap.error(f"unknown controller {c!r}")
+    for p in protos:
+        if p not in PROTOCOLS:
+            ap.error(f"unknown protocol {p!r}")
+    out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts)
+    res = out["results"]
+    md = markdown(res)
+    print(md)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    if args.report:
+        rep = Path(args.report)
+        rep.mkdir(parents=True, exist_ok=True)
+        (rep / "report.md").write_text(md)
+        (rep / "metrics.json").write_text(json.dumps(res, indent=2))
+        for f in plots(out["raw"], rep, args.policy):
+            print("wrote", f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

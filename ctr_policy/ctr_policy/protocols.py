@@ -1,0 +1,189 @@
+"""Evaluation protocols of thesis §4.1 (targeting, path following) and a precision protocol, batched."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ctr_description.constraints import project
+from ctr_sim.envs.core import ReachCore
+
+from .controllers import Controller
+
+
+def error_metrics(errors_m: np.ndarray, lengths: np.ndarray | None, tolerance: float) -> dict[str, Any]:
+    """Mean, sd, median, p95 and max error (mm), success rate under `tolerance`, mean length."""
+    e = 1e3 * np.asarray(errors_m, dtype=float)
+    out = {"n": int(e.size), "mean_error_mm": float(e.mean()), "sd_error_mm": float(e.std()),
+           "median_error_mm": float(np.median(e)), "p95_error_mm": float(np.percentile(e, 95)),
+           "max_error_mm": float(e.max()), "success_rate": float(np.mean(e < tolerance * 1e3)),
+           "success_tolerance_mm": tolerance * 1e3}
+    if lengths is not None:
+        out["mean_episode_length"] = float(np.mean(lengths))
+    return out
+
+
+def make_core(ctrl: Controller, n: int, seed: int, env: dict[str, Any] | None = None, max_steps: int = 50) -> ReachCore:
+    """An evaluation core: the controller's observation settings, resampled starts, no noise or randomisation."""
+    kw = dict(env or {})
+    kw.update(ctrl.env_config or {})
+    for k in ("domain_randomisation", "translation_noise", "rotation_noise", "tip_noise"):
+        kw[k] = 0.0
+    kw["reset_mode"] = "resample"
+    kw["max_steps"] = max_steps
+    tol = ctrl.obs_tolerance if ctrl.obs_tolerance is not None else 1e-3
+    kw["tolerance"] = {"kind": "constant", "initial": tol, "final": tol, "n_steps": 0}
+    return ReachCore(n, seed=seed, count_steps=False, **kw)
+
+
+def apply(ctrl: Controller, core: ReachCore, active: np.ndarray) -> float:
+    """One control step on the active environments; returns the controller's compute time (s)."""
+    t0 = time.perf_counter()
+    dq = ctrl.delta(core)
+    dt = time.perf_counter() - t0
+    q = core.q + dq * active[:, None]
+    if ctrl.constrained:
+        q = project(core.robot, q)
+    q[~active] = core.q[~active]
+    core.q = q
+    core.tip = core.forward(q)
+    core._measure(np.arange(core.n_envs))
+    return dt
+
+
+def run_episodes(ctrl: Controller, core: ReachCore, stop: float, max_steps: int) -> dict[str, np.ndarray]:
+    """Step until each error is under `stop` or after max_steps; final errors, lengths, timing."""
+    n = core.n_envs
+    lengths = np.zeros(n, dtype=np.int64)
+    compute = 0.0
+    calls = 0
+    for _ in range(max_steps):
+        err = np.linalg.norm(core.goal - core.tip, axis=1)
+        active = err >= stop
+        if not active.any():
+            break
+        compute += apply(ctrl, core, active)
+        calls += 1
+        lengths += active
+    err = np.linalg.norm(core.goal - core.tip, axis=1)
+    return {"errors": err, "lengths": lengths, "compute_s": compute, "calls": calls}
+
+
+def _latency(ctrl: Controller, env: dict[str, Any] | None, seed: int, steps: int = 20) -> float:
+    """Single-target controller latency per step (ms), unbatched."""
+    core = make_core(ctrl, 1, seed + 999, env)
+    core.reset_envs([0])
+    t = 0.0
+    for _ in range(steps):
+        t += apply(ctrl, core, np.ones(1, dtype=bool))
+    return 1e3 * t / steps
+
+
+def targeting(ctrl: Controller, n_targets: int = 500, seed: int = 0, tolerance: float = 1e-3,
+              max_steps: int = 50, env: dict[str, Any] | None = None, latency: bool = False) -> dict[str, Any]:
+    """Thesis targeting: n seeded targets, start resampled, stop under `tolerance` or at max_steps."""
+    core = make_core(ctrl, n_targets, seed, env, max_steps)
+    core.reset_envs(np.arange(n_targets))
+    r = run_episodes(ctrl, core, tolerance, max_steps)
+    m = error_metrics(r["errors"], r["lengths"], tolerance)
+    m["compute_ms_per_step_batched"] = 1e3 * r["compute_s"] / max(int(r["lengths"].sum()), 1)
+    if latency:
+        m["compute_ms_per_step"] = _latency(ctrl, env, seed)
+    return {"metrics": m, "errors_m": r["errors"].tolist(), "lengths": r["lengths"].tolist()}
+
+
+def precision(ctrl: Controller, n_targets: int = 500, seed: int = 0, stop: float = 1e-4, max_steps: int = 200,
+              within: float = 5e-5, env: dict[str, Any] | None = None, latency: bool = False) -> dict[str, Any]:
+    """Precision protocol: stop under `stop` (0.1 mm) or after 200 steps; success = within 0.05 mm."""
+    core = make_core(ctrl, n_targets, seed, env, max_steps)
+    core.reset_envs(np.arange(n_targets))
+    r = run_episodes(ctrl, core, stop, max_steps)
+    m = error_metrics(r["errors"], r["lengths"], within)
+    m["fraction_under_stop"] = float(np.mean(r["errors"] < stop))
+    m["compute_ms_per_step_batched"] = 1e3 * r["compute_s"] / max(int(r["lengths"].sum()), 1)
+    if latency:
+        m["compute_ms_per_step"] = _latency(ctrl, env, seed)
+    return {"metrics": m, "errors_m": r["errors"].tolist(), "lengths": r["lengths"].tolist()}
+
+
+def _ik_path(core: ReachCore, q0: np.ndarray, points: np.ndarray, tol: float = 5e-5, iters: int = 60) -> bool:
+    """True if constrained DLS, warm-started along the path, reaches every point within tol (reachability)."""
+    from .controllers import DLSController
+
+    dls = DLSController(damping=1e-5)
+    sub = ReachCore(1, config=core.cfg, count_steps=False)
+    sub.q = q0[None].copy()
+    for p in points:
+        sub.goal = p[None]
+        for _ in range(iters):
+            sub.tip = sub.forward(sub.q)
+            sub.tip_meas = sub.tip
+            if np.linalg.norm(p - sub.tip[0]) < tol:
+                break
+            sub.q = project(sub.robot, sub.q + dls.delta(sub))
+        else:
+            return False
+    return True
+
+
+def make_paths(core: ReachCore, kind: str, n: int, seed: int, length: float = 0.02, radius: float = 0.01,
+               spacing: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """n reachable lines (length) or circles (radius) through FK of random starts: (q0 (n,2n), waypoints (n,K,3))."""
+    from ctr_description.constraints import sample
+
+    rng = np.random.default_rng(seed)
+    starts, paths = [], []
+    k = int(round(length / spacing)) + 1 if kind == "line" else int(round(2 * np.pi * radius / spacing)) + 1
+    while len(paths) < n:
+        q0 = sample(core.robot, 1, rng)[0]
+        p0 = core.model.tip_position(q0)
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        s = np.linspace(0.0, 1.0, k)
+        if kind == "line":
+            pts = p0 + np.outer(s * length, u)
+        else:
+            v = rng.standard_normal(3)
+            v -= v.dot(u) * u
+            v /= np.linalg.norm(v)
+            w = np.cross(u, v)
+            c = p0 - radius * v
+            th = 2 * np.pi * s
+            pts = c + radius * (np.outer(np.cos(th), v) + np.outer(np.sin(th), w))
+        if _ik_path(core, q0, pts[1:]):
+            starts.append(q0)
+            paths.append(pts)
+    return np.array(starts), np.array(paths)
+
+
+def path_following(ctrl: Controller, kind: str = "line", n_starts: int = 10, seed: int = 0,
+                   point_tolerance: float = 1e-3, steps_per_point: int = 20, env: dict[str, Any] | None = None,
+                   paths: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
+    """Thesis path following: from the path start, each waypoint in turn gets at least one step and
+    at most steps_per_point, stopping under point_tolerance; the error is recorded when moving on."""
+    core = make_core(ctrl, n_starts, seed, env)
+    q0, wps = paths if paths is not None else make_paths(core, kind, n_starts, seed)
+    core.reset_envs(np.arange(n_starts), start=q0, goal=wps[:, 0])
+    errs = np.zeros(wps.shape[:2])
+    achieved = np.zeros_like(wps)
+    achieved[:, 0] = core.tip
+    errs[:, 0] = np.linalg.norm(wps[:, 0] - core.tip, axis=1)
+    compute, steps = 0.0, 0
+    for k in range(1, wps.shape[1]):
+        core.goal = wps[:, k].copy()
+        for j in range(steps_per_point):
+            err = np.linalg.norm(core.goal - core.tip, axis=1)
+            active = np.ones(n_starts, dtype=bool) if j == 0 else err >= point_tolerance
+            if not active.any():
+                break
+            compute += apply(ctrl, core, active)
+            steps += int(active.sum())
+        achieved[:, k] = core.tip
+        errs[:, k] = np.linalg.norm(core.goal - core.tip, axis=1)
+    m = error_metrics(errs[:, 1:].ravel(), None, point_tolerance)
+    m["mean_error_per_run_mm"] = (1e3 * errs[:, 1:].mean(axis=1)).tolist()
+    m["steps_per_waypoint"] = steps / (n_starts * (wps.shape[1] - 1))
+    m["compute_ms_per_step_batched"] = 1e3 * compute / max(steps, 1)
+    return {"metrics": m, "desired": wps.tolist(), "achieved": achieved.tolist()}

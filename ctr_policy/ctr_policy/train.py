@@ -1,0 +1,265 @@
+"""`ctr-train CONFIG.yaml [key=value ...]`: train a policy on the batched CTR reach environment.
+
+The output folder holds model.zip, the observation/reward normalisation (vecnormalize.pkl and
+normalization.json), the exact config (config.yaml) and robot description (robot.yaml) used,
+metrics.json (periodic targeting evaluations), TensorBoard logs (tb/) and checkpoints/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+ALGOS = ("ppo", "a2c", "sac", "td3", "ddpg")
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read a YAML config; a bare name (e.g. 'ppo') means the shipped configs/<name>.yaml."""
+    p = Path(path)
+    if not p.exists() and (CONFIG_DIR / f"{path}.yaml").exists():
+        p = CONFIG_DIR / f"{path}.yaml"
+    with open(p) as f:
+        return yaml.safe_load(f)
+
+
+def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Set dotted keys from 'a.b.c=value' strings (values parsed as YAML) on a copy of cfg."""
+    cfg = copy.deepcopy(cfg)
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not key=value")
+        key, raw = item.split("=", 1)
+        node = cfg
+        parts = key.split(".")
+        for k in parts[:-1]:
+            node = node.setdefault(k, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"override {item!r}: {k} is not a mapping")
+        node[parts[-1]] = yaml.safe_load(raw)
+    return cfg
+
+
+def env_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Keyword arguments of the reach environment from a config's env section."""
+    return dict(cfg.get("env", {}))
+
+
+def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, Any]):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    from .protocols import targeting
+
+    class EvalCallback(BaseCallback):
+        """Every `freq` environment steps: a seeded targeting run, logged to TensorBoard and metrics.json."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.freq = int(eval_cfg.get("freq", 500_000))
+            self.next_at = self.freq
+            self.history: list[dict[str, Any]] = []
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_at:
+                self.next_at += self.freq
+                self.evaluate()
+            return True
+
+        def evaluate(self) -> dict[str, Any]:
+            from .controllers import PolicyController
+
+            ctrl = PolicyController.from_model(self.model, venv, cfg)
+            res = targeting(ctrl, n_targets=int(eval_cfg.get("n_targets", 200)), seed=12345,
+                            tolerance=float(eval_cfg.get("success_tolerance", 1e-3)), env=env_kwargs(cfg))
+            m = res["metrics"]
+            row = {"timesteps": int(self.num_timesteps), "wall_s": time.perf_counter() - self.t0,
+                   "tolerance_mm": venv.venv.core.current_tolerance() * 1e3 if hasattr(venv, "venv") else None,
+                   **{k: m[k] for k in ("success_rate", "mean_error_mm", "median_error_mm", "p95_error_mm",
+                                        "mean_episode_length")}}
+            self.history.append(row)
+            for k in ("success_rate", "mean_error_mm", "mean_episode_length"):
+                self.logger.record(f"eval/{k}", row[k])
+            self.logger.record("train/tolerance_mm", row["tolerance_mm"])
+            (out / "metrics.json").write_text(json.dumps({"evaluations": self.history}, indent=2))
+            print(f"[eval] t={row['timesteps']:>9d} wall={row['wall_s']:7.1f}s success={row['success_rate']:.3f} "
+                  f"mean={row['mean_error_mm']:.3f} mm len={row['mean_episode_length']:.1f} "
+                  f"tol={row['tolerance_mm']} mm", flush=True)
+            return row
+
+    class TrainInfoCallback(BaseCallback):
+        """Logs training-episode error and success rate (from the env infos) to TensorBoard."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.err: list[float] = []
+            self.succ: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=False):
+                if done:
+                    self.err.append(info["error"])
+                    self.succ.append(float(info["is_success"]))
+            if len(self.err) >= 1000:
+                self.logger.record("train/final_error_mm", 1e3 * float(np.mean(self.err)))
+                self.logger.record("train/success_rate", float(np.mean(self.succ)))
+                self.err.clear()
+                self.succ.clear()
+            return True
+
+    n_envs = int(cfg["n_envs"])
+    ckpt = CheckpointCallback(save_freq=max(int(cfg.get("checkpoint_freq", 1_000_000)) // n_envs, 1),
+                              save_path=str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
+    ev = EvalCallback()
+    return CallbackList([ckpt, TrainInfoCallback(), ev]), ev
+
+
+def build_model(cfg: dict[str, Any], venv, out: Path):
+    """The SB3 model for cfg['algo'] with its algo_kwargs and policy_kwargs."""
+    import torch
+    from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3, HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    algo = cfg["algo"].lower()
+    classes = {"ppo": PPO, "a2c": A2C, "sac": SAC, "td3": TD3, "ddpg": DDPG}
+    kw = dict(cfg.get("algo_kwargs", {}))
+    pk = dict(cfg.get("policy_kwargs", {}))
+    if "activation_fn" in pk:
+        pk["activation_fn"] = getattr(torch.nn, pk["activation_fn"])
+    if algo in ("td3", "ddpg") and "action_noise_sd" in kw:
+        sd = float(kw.pop("action_noise_sd"))
+        n = venv.action_space.shape[0]
+        kw["action_noise"] = NormalActionNoise(np.zeros(n), sd * np.ones(n))
+    policy = "MlpPolicy"
+    if cfg.get("her"):
+        policy = "MultiInputPolicy"
+        kw["replay_buffer_class"] = HerReplayBuffer
+        kw["replay_buffer_kwargs"] = dict(cfg["her"])
+    return classes[algo](policy, venv, policy_kwargs=pk, seed=cfg.get("seed"), verbose=0,
+                         tensorboard_log=str(out / "tb"), **kw)
+
+
+def make_training_env(cfg: dict[str, Any], stats_path: Path | None = None):
+    """Batched VecEnv (+ VecNormalize per cfg['normalize']) for training."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from ctr_sim.envs.vec import CtrReachVecEnv
+
+    venv = CtrReachVecEnv(int(cfg["n_envs"]), seed=cfg.get("seed"), goal_env=bool(cfg.get("her")),
+                          **env_kwargs(cfg))
+    norm = cfg.get("normalize") or {}
+    if norm.get("obs") or norm.get("reward"):
+        if stats_path is not None and stats_path.exists():
+            venv = VecNormalize.load(str(stats_path), venv)
+            venv.training = True
+        else:
+            gamma = float(cfg.get("algo_kwargs", {}).get("gamma", 0.99))
+            venv = VecNormalize(venv, norm_obs=bool(norm.get("obs")), norm_reward=bool(norm.get("reward")),
+                                clip_obs=float(norm.get("clip_obs", 10.0)), gamma=gamma)
+    return venv
+
+
+def save_outputs(model, venv, cfg: dict[str, Any], out: Path) -> None:
+    """Write model, normalisation statistics, the exact config and the robot description."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(str(out / "model.zip"))
+    if isinstance(venv, VecNormalize):
+        venv.save(str(out / "vecnormalize.pkl"))
+        rms = venv.obs_rms
+        if not isinstance(rms, dict):
+            (out / "normalization.json").write_text(json.dumps({
+                "mean": rms.mean.tolist(), "var": rms.var.tolist(), "epsilon": float(venv.epsilon),
+                "clip_obs": float(venv.clip_obs), "norm_obs": bool(venv.norm_obs)}, indent=1))
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    base = venv.venv if isinstance(venv, VecNormalize) else venv
+    robot = base.core.robot
+    (out / "robot.yaml").write_text(yaml.safe_dump({**robot.to_dict(), "digest": robot.digest}, sort_keys=False))
+
+
+def train(cfg: dict[str, Any], resume: Path | None = None) -> Path:
+    """Train per cfg, writing everything into cfg['output_dir']; returns that folder."""
+    import torch
+
+    torch.set_num_threads(int(cfg.get("torch_threads", 1)))
+    if cfg.get("algo", "").lower() not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}")
+    out = Path(cfg.get("output_dir", "runs/run"))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    stats = None if resume is None else Path(resume).with_name("vecnormalize.pkl")
+    if resume is not None and not stats.exists():
+        cands = sorted(Path(resume).parent.glob("*vecnormalize*.pkl"))
+        stats = cands[-1] if cands else None
+    venv = make_training_env(cfg, stats)
+    if resume is not None:
+        from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+
+        cls = {"ppo": PPO, "a2c": A2C, "sac": SAC, "td3": TD3, "ddpg": DDPG}[cfg["algo"].lower()]
+        model = cls.load(str(resume), env=venv, tensorboard_log=str(out / "tb"))
+        base = venv.venv if hasattr(venv, "venv") else venv
+        base.set_total_steps(model.num_timesteps)
+    else:
+        model = build_model(cfg, venv, out)
+    callbacks, ev = _make_callbacks(cfg, out, venv, cfg.get("eval", {}))
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=int(cfg["total_timesteps"]), callback=callbacks, progress_bar=True,
+                reset_num_timesteps=resume is None, tb_log_name=cfg["algo"])
+    wall = time.perf_counter() - t0
+    save_outputs(model, venv, cfg, out)
+    final = ev.evaluate()
+    summary = {"evaluations": ev.history, "final": final, "train_wall_s": wall,
+               "env_steps_per_s": int(cfg["total_timesteps"]) / wall}
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2))
+    print(f"saved {out} ({wall:.0f} s, {summary['env_steps_per_s']:.0f} env steps/s)")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point of ctr-train."""
+    ap = argparse.ArgumentParser(prog="ctr-train", description=__doc__.splitlines()[0])
+    ap.add_argument("config", help="YAML config (or the name of a shipped one: ppo, a2c, sac, td3, ddpg_her)")
+    ap.add_argument("overrides", nargs="*", help="dotted overrides, e.g. total_timesteps=1e6 algo_kwargs.gamma=0.9")
+    ap.add_argument("--output", help="output folder (overrides output_dir)")
+    ap.add_argument("--resume", help="model .zip to continue training from")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--install", action="store_true", help="copy the result into the package's shipped policy folder")
+    args = ap.parse_args(argv)
+    cfg = apply_overrides(load_config(args.config), args.overrides)
+    if args.output:
+        cfg["output_dir"] = args.output
+    if args.seed is not None:
+        cfg["seed"] = args.seed
+    cfg["total_timesteps"] = int(float(cfg["total_timesteps"]))
+    out = train(cfg, Path(args.resume) if args.resume else None)
+    if args.install:
+        install_policy(out)
+    return 0
+
+
+SHIPPED_FILES = ("model.zip", "normalization.json", "config.yaml", "robot.yaml", "metrics.json")
+
+
+def install_policy(run_dir: Path, name: str = "rig_3tube_ppo") -> Path:
+    """Copy a run's model, normalisation, config, robot and metrics into ctr_policy/policies/<name>."""
+    import shutil
+
+    dest = Path(__file__).parent / "policies" / name
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in SHIPPED_FILES:
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, dest / f)
+    return dest
+
+
+if __name__ == "__main__":
+    sys.exit(main())

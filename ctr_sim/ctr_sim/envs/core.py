@@ -1,0 +1,268 @@
+"""Batched CTR reach MDP (thesis §3.3.2): N independent environments stepped in one numpy call.
+
+Every gymnasium/SB3 front end (CtrReach-v0, CtrReachGoal-v0, CtrReachVecEnv) wraps this core, so
+single and batched environments share one implementation. Each environment owns its random
+generator and draws from it in a fixed order (reset: domain randomisation, goal, start pose,
+sensor noise; step: sensor noise), which makes N batched environments reproduce N single ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ctr_description import Robot, load_robot
+from ctr_description.constraints import project, sample, translation_bounds
+from ctr_sim.kinematics import KinematicModel, make_model
+from ctr_sim.kinematics import arc_chain
+
+from . import rewards
+from .tolerance import ToleranceSchedule
+
+JOINT_REPRESENTATIONS = ("proprioceptive", "egocentric")
+GOAL_FEATURES = ("norm", "vector")
+RESET_MODES = ("last_pose", "resample")
+ACTION_SCALINGS = ("fixed", "adaptive")
+
+
+@dataclass
+class ReachConfig:
+    """Every option of the MDP; defaults follow the thesis (§3.3.2-3.3.3) unless noted."""
+
+    robot: str | Robot = "rig_3tube"
+    model: str = "constant_curvature"
+    max_steps: int = 50  # step limit per episode (thesis A2C episodes end at 50)
+    max_translation: float = 1e-3  # |Δβ| per step (m), thesis ±1 mm
+    max_rotation: float = math.radians(5.0)  # |Δα| per step (rad), thesis ±5°
+    reward: str = "dense"  # dense (eq. 3.11), sparse (eq. 3.9), normalised (seed 000 eq. 6)
+    reward_scale: float = 1000.0  # dense reward unit: 1000 -> millimetres (the thesis leaves it open)
+    tolerance: ToleranceSchedule | dict | float | None = None  # None: linear 20 -> 1 mm over 150k steps
+    joint_representation: str = "proprioceptive"  # or egocentric (relative to the next inner tube)
+    goal_features: str = "norm"  # norm: eq. 3.5 (|e| only); vector: e, e/|e|, log|e| (not in the thesis)
+    error_scale: float = 0.05  # m; error features are divided by this
+    reset_mode: str = "last_pose"  # thesis training: next episode starts at the last pose
+    domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
+    translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
+    rotation_noise: float = 0.0  # sd of Gaussian noise on measured α (rad)
+    tip_noise: float = 0.0  # sd of Gaussian noise on the tracked tip, per axis (m)
+    action_scaling: str = "fixed"  # adaptive: limits shrink as clip(|e|/d, min, 1) near the goal
+    action_scale_distance: float = 0.005  # d of the adaptive scaling (m)
+    min_action_scale: float = 0.02
+    extra: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise ValueError on an unknown option value."""
+        for name, value, allowed in (
+            ("joint_representation", self.joint_representation, JOINT_REPRESENTATIONS),
+            ("goal_features", self.goal_features, GOAL_FEATURES),
+            ("reset_mode", self.reset_mode, RESET_MODES),
+            ("action_scaling", self.action_scaling, ACTION_SCALINGS),
+            ("reward", self.reward, rewards.KINDS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if self.max_steps < 1 or self.max_translation <= 0 or self.max_rotation <= 0:
+            raise ValueError("max_steps, max_translation and max_rotation must be positive")
+        if not 0.0 <= self.domain_randomisation < 1.0:
+            raise ValueError("domain_randomisation must be in [0, 1)")
+
+
+class ReachCore:
+    """State and dynamics of N reach environments; all arrays have a leading axis of size N."""
+
+    def __init__(self, n_envs: int, config: ReachConfig | None = None, seed: int | None = None,
+                 count_steps: bool = True, **kwargs):
+        cfg = config if config is not None else ReachConfig(**kwargs)
+        cfg.validate()
+        self.cfg = cfg
+        self.robot: Robot = cfg.robot if isinstance(cfg.robot, Robot) else load_robot(cfg.robot)
+        self.model: KinematicModel = make_model(cfg.model, self.robot)
+        self.tolerance = ToleranceSchedule.from_any(cfg.tolerance)
+        self.n_envs = int(n_envs)
+        self.nt = self.robot.n_tubes
+        nj = self.robot.n_joints
+        self.step_limits = np.array([cfg.max_translation] * self.nt + [cfg.max_rotation] * self.nt)
+        self._lo, self._hi, self._dmin, self._dmax = translation_bounds(self.robot)
+        self.joint_range = np.concatenate([self._hi - self._lo, np.full(self.nt, 2 * np.pi)])
+        self.max_distance = 2.0 * float(self._hi[0])  # bound on the workspace diameter (m)
+        n = self.n_envs
+        self.q = np.zeros((n, nj))
+        self.goal = np.zeros((n, 3))
+        self.tip = np.zeros((n, 3))
+        self.q_meas = np.zeros((n, nj))
+        self.tip_meas = np.zeros((n, 3))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.started = np.zeros(n, dtype=bool)
+        self.total_steps = 0
+        self.count_steps = count_steps  # advance total_steps by N per step (else set_total_steps drives it)
+        self.rngs = [np.random.default_rng(None if seed is None else seed + i) for i in range(n)]
+        self._dr = cfg.domain_randomisation > 0
+        if self._dr and not hasattr(self.model, "rule"):
+            raise ValueError(f"domain randomisation needs an arc-chain model, not {cfg.model!r}")
+        self.params = {
+            "Lc": np.tile(self.robot.curved_lengths, (n, 1)),
+            "kappa": np.tile(self.robot.precurvatures, (n, 1)),
+            "EI": np.tile(self.robot.bending_stiffnesses, (n, 1)),
+        }
+
+    # ----------------------------------------------------------------- kinematics
+    def forward(self, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """Tip positions (k, 3) of configurations q (k, 2n) of environments idx (default all)."""
+        if not self._dr:
+            return self.model.tip_position(q)
+        idx = np.arange(self.n_envs) if idx is None else np.asarray(idx)
+        out = np.empty((len(idx), 3))
+        rot = np.empty((1, 3, 3))
+        L = self.robot.lengths.astype(np.float64)
+        for k, i in enumerate(idx):
+            arc_chain.tip_frames_serial(np.ascontiguousarray(q[k : k + 1], dtype=np.float64), L,
+                                        self.params["Lc"][i], self.params["kappa"][i], self.params["EI"][i],
+                                        self.model.rule, out[k : k + 1], rot)
+        return out
+
+    # ----------------------------------------------------------------- life cycle
+    def seed_env(self, i: int, seed: int | None) -> None:
+        """Re-seed environment i's generator (as gymnasium's reset(seed=...)); its next start pose is drawn."""
+        self.rngs[i] = np.random.default_rng(seed)
+        self.started[i] = False
+
+    def current_tolerance(self) -> float:
+        """δ(t) at the current total step count (m)."""
+        return float(self.tolerance(self.total_steps))
+
+    def reset_envs(self, idx: np.ndarray | list[int], start: np.ndarray | None = None,
+                   goal: np.ndarray | None = None) -> None:
+        """Start new episodes in environments idx: new goal (and start pose), in a fixed draw order."""
+        idx = np.asarray(idx, dtype=np.int64)
+        cfg = self.cfg
+        goal_q = np.empty((len(idx), self.robot.n_joints))
+        for k, i in enumerate(idx):
+            rng = self.rngs[i]
+            if self._dr:
+                p = cfg.domain_randomisation
+                self.params["kappa"][i] = self.robot.precurvatures * rng.uniform(1 - p, 1 + p, self.nt)
+                self.params["Lc"][i] = np.minimum(self.robot.curved_lengths * rng.uniform(1 - p, 1 + p, self.nt),
+                                                  self.robot.lengths)
+                self.params["EI"][i] = self.robot.bending_stiffnesses * rng.uniform(1 - p, 1 + p, self.nt)
+            goal_q[k] = sample(self.robot, 1, rng)[0]
+            if cfg.reset_mode == "resample" or not self.started[i]:
+                self.q[i] = sample(self.robot, 1, rng)[0]
+            self.started[i] = True
+        self.goal[idx] = self.forward(goal_q, idx)
+        if goal is not None:
+            self.goal[idx] = goal
+        if start is not None:
+            self.q[idx] = project(self.robot, start)
+        self.tip[idx] = self.forward(self.q[idx], idx)
+        self.steps[idx] = 0
+        self._measure(idx)
+
+    def _measure(self, idx: np.ndarray) -> None:
+        """Noisy joint readings and tip tracking for environments idx (draws from their generators)."""
+        cfg = self.cfg
+        self.q_meas[idx] = self.q[idx]
+        self.tip_meas[idx] = self.tip[idx]
+        if cfg.translation_noise == 0 and cfg.rotation_noise == 0 and cfg.tip_noise == 0:
+            return
+        sd = np.array([cfg.translation_noise] * self.nt + [cfg.rotation_noise] * self.nt)
+        for i in idx:
+            rng = self.rngs[i]
+            self.q_meas[i] = self.q[i] + sd * rng.standard_normal(self.robot.n_joints)
+            self.tip_meas[i] = self.tip[i] + cfg.tip_noise * rng.standard_normal(3)
+
+    def measured_error(self) -> np.ndarray:
+        """Goal minus tracked tip (N, 3), metres."""
+        return self.goal - self.tip_meas
+
+    def action_to_delta(self, action: np.ndarray) -> np.ndarray:
+        """Joint increments Δq (N, 2n) for actions in [-1, 1]^(2n), bounded by the per-step limits."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        scale = self.step_limits
+        if self.cfg.action_scaling == "adaptive":
+            e = np.linalg.norm(self.measured_error(), axis=-1, keepdims=True)
+            s = np.clip(e / self.cfg.action_scale_distance, self.cfg.min_action_scale, 1.0)
+            return a * scale * s
+        return a * scale
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Apply actions to all N: returns reward, terminated, truncated and per-env info arrays."""
+        action = np.asarray(action, dtype=float).reshape(self.n_envs, self.robot.n_joints)
+        delta = self.action_to_delta(action)
+        q_new = project(self.robot, self.q + delta)
+        applied = q_new - self.q
+        self.q = q_new
+        self.tip = self.forward(self.q)
+        self._measure(np.arange(self.n_envs))
+        self.steps += 1
+        tol = self.current_tolerance()
+        if self.count_steps:
+            self.total_steps += self.n_envs
+        err_meas = np.linalg.norm(self.measured_error(), axis=-1)
+        err_true = np.linalg.norm(self.goal - self.tip, axis=-1)
+        reward = rewards.compute(self.cfg.reward, err_meas, tol, applied, self.cfg.reward_scale,
+                                 self.joint_range, self.max_distance)
+        terminated = err_meas <= tol
+        truncated = (self.steps >= self.cfg.max_steps) & ~terminated
+        info = {"error": err_true, "measured_error": err_meas, "tolerance": np.full(self.n_envs, tol),
+                "is_success": terminated.copy(), "delta_q": applied}
+        return reward, terminated, truncated, info
+
+    # ----------------------------------------------------------------- observations
+    def joint_features(self) -> np.ndarray:
+        """Trigonometric joint representation γ_i = (cos α_i, sin α_i, β̂_i) per tube (eq. 3.5)."""
+        nt = self.nt
+        beta, alpha = self.q_meas[:, :nt], self.q_meas[:, nt:]
+        ell = beta + self.robot.lengths
+        if self.cfg.joint_representation == "proprioceptive":
+            ang = alpha
+            lin = 2.0 * (ell - self._lo) / np.maximum(self._hi - self._lo, 1e-12) - 1.0
+        else:
+            ang = np.concatenate([alpha[:, :1], alpha[:, 1:] - alpha[:, :-1]], axis=1)
+            d = ell[:, :-1] - ell[:, 1:]
+            dmax = np.minimum(self._dmax, self._hi[:-1] - self._lo[1:])
+            lin0 = 2.0 * (ell[:, :1] - self._lo[0]) / max(self._hi[0] - self._lo[0], 1e-12) - 1.0
+            lin = np.concatenate([lin0, 2.0 * (d - self._dmin) / np.maximum(dmax - self._dmin, 1e-12) - 1.0], axis=1)
+        return np.stack([np.cos(ang), np.sin(ang), lin], axis=-1).reshape(self.n_envs, 3 * nt)
+
+    def tolerance_feature(self) -> np.ndarray:
+        """Current tolerance δ(t) as one feature per environment."""
+        tol = self.current_tolerance()
+        v = math.log10(tol / 1e-3) / 2.0 if self.cfg.goal_features == "vector" else tol / self.cfg.error_scale
+        return np.full((self.n_envs, 1), v)
+
+    def error_features(self) -> np.ndarray:
+        """|e| (thesis) or e/s, e/|e| and log10(|e|/1 mm)/2 (vector mode), from the tracked tip."""
+        e = self.measured_error()
+        norm = np.linalg.norm(e, axis=-1, keepdims=True)
+        if self.cfg.goal_features == "norm":
+            return norm / self.cfg.error_scale
+        logn = np.log10(np.maximum(norm, 1e-6) / 1e-3) / 2.0
+        return np.concatenate([e / self.cfg.error_scale, e / (norm + 1e-5), logn], axis=1)
+
+    def observation(self) -> np.ndarray:
+        """Flat observation (N, d): joint features, error features, tolerance (float32)."""
+        return np.concatenate([self.joint_features(), self.error_features(), self.tolerance_feature()],
+                              axis=1).astype(np.float32)
+
+    @property
+    def observation_size(self) -> int:
+        return 3 * self.nt + (1 if self.cfg.goal_features == "norm" else 7) + 1
+
+    def goal_observation(self) -> dict[str, np.ndarray]:
+        """Dict observation for HER: joints + tolerance, tracked tip and goal (in units of error_scale)."""
+        s = self.cfg.error_scale
+        return {
+            "observation": np.concatenate([self.joint_features(), self.tolerance_feature()], axis=1).astype(np.float32),
+            "achieved_goal": (self.tip_meas / s).astype(np.float32),
+            "desired_goal": (self.goal / s).astype(np.float32),
+        }
+
+    def goal_reward(self, achieved: np.ndarray, desired: np.ndarray, delta_q: np.ndarray | None = None) -> np.ndarray:
+        """Reward for (achieved, desired) goals in observation units, as HER relabelling needs."""
+        err = np.linalg.norm((np.asarray(achieved) - np.asarray(desired)) * self.cfg.error_scale, axis=-1)
+        if self.cfg.reward == "normalised" and delta_q is None:
+            delta_q = np.zeros((*err.shape, self.robot.n_joints))
+        return rewards.compute(self.cfg.reward, err, self.current_tolerance(), delta_q, self.cfg.reward_scale,
+                               self.joint_range, self.max_distance)

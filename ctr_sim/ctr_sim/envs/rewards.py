@@ -1,0 +1,42 @@
+"""Reward functions of the reach MDP (plain numpy, batched over the leading axis)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+KINDS = ("dense", "sparse", "normalised")
+
+
+def dense(error: np.ndarray, tolerance: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Thesis eq. 3.11: 0 inside the tolerance, else -scale·e (scale 1000 gives millimetres)."""
+    error = np.asarray(error, dtype=float)
+    return np.where(error <= tolerance, 0.0, -scale * error)
+
+
+def sparse(error: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
+    """Thesis eq. 3.9: 0 inside the tolerance, else -1."""
+    error = np.asarray(error, dtype=float)
+    return np.where(error <= tolerance, 0.0, -1.0)
+
+
+def normalised(error: np.ndarray, delta_q: np.ndarray, joint_range: np.ndarray, max_distance: float) -> np.ndarray:
+    """Seed 000 eq. 6: -α e - β ||Δq / (q_max - q_min)||, α = 1/max distance, β = 1/sqrt(#joints)."""
+    error = np.asarray(error, dtype=float)
+    dq = np.asarray(delta_q, dtype=float) / joint_range
+    alpha = 1.0 / max_distance
+    beta = 1.0 / np.sqrt(dq.shape[-1])
+    return -alpha * error - beta * np.sqrt(np.sum(dq * dq, axis=-1))
+
+
+def compute(kind: str, error: np.ndarray, tolerance: np.ndarray, delta_q: np.ndarray | None = None,
+            scale: float = 1.0, joint_range: np.ndarray | None = None, max_distance: float = 1.0) -> np.ndarray:
+    """Dispatch on the reward name ('dense', 'sparse', 'normalised')."""
+    if kind == "dense":
+        return dense(error, tolerance, scale)
+    if kind == "sparse":
+        return sparse(error, tolerance)
+    if kind == "normalised":
+        if delta_q is None or joint_range is None:
+            raise ValueError("the normalised reward needs delta_q and joint_range")
+        return normalised(error, delta_q, joint_range, max_distance)
+    raise ValueError(f"reward must be one of {KINDS}, got {kind!r}")
