@@ -14,7 +14,7 @@ from pathlib import Path
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from ctr_policy.demo import run  # noqa: E402
+from ctr_policy.demo import run
 
 
 def main() -> None:

@@ -16,6 +16,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Qt for Python: PySide6 (pip: PySide6-Essentials; Ubuntu 24.04: python3-pyside6.qtwidgets) -->
 
   <test_depend>python3-pytest</test_depend>
 

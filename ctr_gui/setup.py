@@ -17,7 +17,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['numpy', 'ctr_description', 'ctr_sim'],
+    install_requires=['numpy', 'matplotlib', 'PySide6-Essentials', 'ctr_description', 'ctr_sim'],
     zip_safe=False,
     maintainer="CTR stack maintainers",
     maintainer_email="ctr-stack@example.org",
@@ -25,7 +25,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "gui_node = ctr_gui.gui_node:main",
         ],
     },
 )
