@@ -29,6 +29,9 @@ setup(
             "spacemouse_node = ctr_teleop.spacemouse_node:main",
             "keyboard_node = ctr_teleop.keyboard_node:main",
             "path_node = ctr_teleop.path_node:main",
+            "record_node = ctr_teleop.record_node:main",
+            "play_node = ctr_teleop.play_node:main",
+            "ctr-bag = ctr_teleop.bags.cli:main",
         ],
     },
 )

@@ -192,7 +192,9 @@ def test_stop_is_feed_hold_then_reset_keeps_home(rig):
 
     th = threading.Thread(target=stream, daemon=True)
     th.start()
-    time.sleep(0.6)
+    # stop while both boards are moving (under load the first lines can take a while to go out)
+    assert rig.ros.wait_for(lambda: all(pe.emulator.state == "Run" for pe in rig.emus.values()), 5.0)
+    time.sleep(0.2)
     r = rig.call("stop")
     stop_sending.set()
     th.join()

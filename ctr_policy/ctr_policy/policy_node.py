@@ -78,7 +78,7 @@ class PolicyNode(Node):
         self.create_service(Trigger, "stop", self.on_stop)
         self.period = 1.0 / float(p["rate"])
         self.last_command_time = -1e9
-        self.create_timer(self.period, self.on_timer)
+        self.timer = self.create_timer(self.period, self.on_tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(f"policy node: {p['mode']} with {type(controller).__name__} ({p['policy']}) "
                                f"on '{self.robot.name}' at {p['rate']:g} Hz")
@@ -123,7 +123,10 @@ class PolicyNode(Node):
         self.target_stamp = Time.from_msg(msg.header.stamp)
         if new_goal:
             self.answered = False
-            self.on_tick()  # answer at once: target-to-command latency is not bound to the tick rate
+            # answer at once unless a command just went out: the latency is not bound to the tick
+            # phase, and the command rate stays at `rate` however fast targets arrive
+            if time.monotonic() - self.last_command_time >= 0.9 * self.period:
+                self.on_tick()
 
     def on_stop(self, request, response):
         self.target = None
@@ -139,11 +142,6 @@ class PolicyNode(Node):
         now = time.monotonic()
         return self.q is not None and self.tip is not None and max(now - self.q_time, now - self.tip_time) <= float(
             self.p["stale_timeout"])
-
-    def on_timer(self) -> None:
-        # a command sent within this period (answering a new target) stands for this tick
-        if time.monotonic() - self.last_command_time >= 0.9 * self.period:
-            self.on_tick()
 
     def on_tick(self) -> None:
         if self.target is None:
@@ -187,6 +185,7 @@ class PolicyNode(Node):
         self.cmd_pub.publish(joint_state(self.robot, stamp.to_msg(), q))
         self.last_command = q
         self.last_command_time = time.monotonic()
+        self.timer.reset()  # the next tick is a full period after this command
         if not self.answered and self.target_stamp is not None:
             self.latencies.append((stamp - self.target_stamp).nanoseconds * 1e-9)
             self.answered = True

@@ -6,10 +6,12 @@ from ctr_description import Robot
 
 from .base import KinematicModel, TipPose, rotation_to_quaternion
 from .constant_curvature import ConstantCurvature
+from .cosserat import Cosserat, CosseratSolution
 from .dominant_stiffness import DominantStiffness
 
 MODELS: dict[str, type[KinematicModel]] = {
     "constant_curvature": ConstantCurvature,
+    "cosserat": Cosserat,
     "dominant_stiffness": DominantStiffness,
 }
 
@@ -26,6 +28,8 @@ def make_model(name: str, robot: Robot) -> KinematicModel:
 __all__ = [
     "MODELS",
     "ConstantCurvature",
+    "Cosserat",
+    "CosseratSolution",
     "DominantStiffness",
     "KinematicModel",
     "TipPose",
