@@ -16,6 +16,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- pip-only: rosbags (bag I/O), mcap -->
 
   <test_depend>python3-pytest</test_depend>
 
