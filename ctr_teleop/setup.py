@@ -17,7 +17,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['numpy', 'scipy', 'PyYAML', 'ctr_description', 'ctr_sim'],
+    install_requires=['numpy', 'scipy', 'PyYAML', 'mcap', 'ctr_description', 'ctr_sim'],
     zip_safe=False,
     maintainer="CTR stack maintainers",
     maintainer_email="ctr-stack@example.org",

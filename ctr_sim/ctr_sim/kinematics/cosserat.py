@@ -31,6 +31,9 @@ it crosses zero where the robot snaps. It is 1 for straight or torsionally rigid
 
 from __future__ import annotations
 
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba as nb
@@ -70,7 +73,7 @@ def _coeffs(pts, m, beta, L, Lc, kappa, kb, kt, pres, a, b):  # pragma: no cover
                 b[k, j] = 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _rhs(y, Y, nd, n, k, pres, a, b, lam, cs, sn, dy, dY):  # pragma: no cover - numba
     """Twist state y = [psi, u_z] and nd sensitivity rows Y (nd, 2n) -> derivatives; returns (X, Y)."""
     X = 0.0
@@ -472,11 +475,11 @@ def _solve_twist(beta, alpha, L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, g
 
 @nb.njit(cache=True)
 def _final_pass(beta, alpha, L, Lc, kappa, kb, kt, steps, v, pos, rot, psi_tip, uz_tip,
-                record, s_n, psi_n, uz_n, p_n, t_n):  # pragma: no cover - numba
+                s_n, psi_n, uz_n, p_n, t_n):  # pragma: no cover - numba
     """Integrate twist + frame (p, R) from the converged v; tip pose, tip twist state, optional nodes.
 
-    Node arrays (record): s_n (N,), psi_n/uz_n (N, n), p_n/t_n (N, 3) at every RK4 node, N =
-    (2n + 1) steps + 1; unused trailing nodes repeat the tip. Returns the tip arc length.
+    Node arrays (recorded when s_n has more than one entry): s_n (N,), psi_n/uz_n (N, n), p_n/t_n
+    (N, 3) at every RK4 node, N = (2n + 1) steps + 1; unused trailing nodes repeat the tip. Returns the tip arc length.
     """
     n = beta.shape[0]
     nn = 2 * n
@@ -493,6 +496,7 @@ def _final_pass(beta, alpha, L, Lc, kappa, kb, kt, steps, v, pos, rot, psi_tip, 
     dYd = np.empty((0, nn))
     cs = np.empty(n)
     sn = np.empty(n)
+    record = s_n.shape[0] > 1
     for i in range(n):
         y[i] = alpha[i] - beta[i] * v[i]
         y[n + i] = v[i]
@@ -523,7 +527,7 @@ def _final_pass(beta, alpha, L, Lc, kappa, kb, kt, steps, v, pos, rot, psi_tip, 
                     for i in range(ns):
                         ws[0, i] = y[i] + f * ws[stage, i]
                 der = ws[stage + 1]
-                X, Yv = _rhs(src, Yd, 0, n, k, pres, a, b, 1.0, cs, sn, der, dYd)
+                X, Yv = _rhs(src, Yd, Yd.shape[0], n, k, pres, a, b, 1.0, cs, sn, der, dYd)
                 ux = -Yv
                 uy = X
                 o = nn + 3
@@ -585,7 +589,7 @@ def _solve_row(q, L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess, use_gu
                                            guess, use_guess, v)
     e0 = np.empty(1)
     e1 = np.empty((1, 1))
-    _final_pass(beta, alpha, L, Lc, kappa, kb, kt, steps, v, pos, rot, psi_tip, uz_tip, False,
+    _final_pass(beta, alpha, L, Lc, kappa, kb, kt, steps, v, pos, rot, psi_tip, uz_tip,
                 e0, e1, e1, e1, e1)
     res = 0.0
     for i in range(n):
@@ -596,25 +600,13 @@ def _solve_row(q, L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess, use_gu
     info[3] = evals
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def solve_serial(q, L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess, use_guess, v, pos, rot, psi_tip,
                  uz_tip, info):  # pragma: no cover - numba
     """Solve every row of q (m, 2n); guess (m, n) used where use_guess; info (m, 4) status/res/det/evals."""
     for k in range(q.shape[0]):
         _solve_row(q[k], L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess[k], use_guess, v[k], pos[k],
                    rot[k], psi_tip[k], uz_tip[k], info[k])
-
-
-@nb.njit(cache=True, parallel=True)
-def solve_parallel(q, L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess, use_guess, v, pos, rot, psi_tip,
-                   uz_tip, info, nchunks):  # pragma: no cover - numba
-    """As solve_serial, rows spread over the numba threads (each row independent: same result)."""
-    mrows = q.shape[0]
-    chunk = (mrows + nchunks - 1) // nchunks
-    for c in nb.prange(nchunks):
-        for k in range(c * chunk, min(mrows, (c + 1) * chunk)):
-            _solve_row(q[k], L, Lc, kappa, kb, kt, steps, coarse, tol, maxit, guess[k], use_guess, v[k], pos[k],
-                       rot[k], psi_tip[k], uz_tip[k], info[k])
 
 
 @nb.njit(cache=True)
@@ -651,7 +643,7 @@ def profiles(q, L, Lc, kappa, kb, kt, steps, v, s_n, psi_n, uz_n, p_n, t_n, tips
     pt = np.empty(n)
     ut = np.empty(n)
     for k in range(q.shape[0]):
-        tips[k] = _final_pass(q[k, :n], q[k, n:], L, Lc, kappa, kb, kt, steps, v[k], pos, rot, pt, ut, True,
+        tips[k] = _final_pass(q[k, :n], q[k, n:], L, Lc, kappa, kb, kt, steps, v[k], pos, rot, pt, ut,
                               s_n[k], psi_n[k], uz_n[k], p_n[k], t_n[k])
 
 
@@ -770,12 +762,21 @@ class Cosserat(KinematicModel):
         psi_tip = np.empty((m, n))
         uz_tip = np.empty((m, n))
         info = np.empty((m, 4))
-        args = (qf, self._L, self._Lc, self._kappa, self._kb, self._kt, self.steps, self.coarse_steps, self.tol,
-                self.max_iter, g, use_guess, v, pos, rot, psi_tip, uz_tip, info)
-        if m >= _PARALLEL_FROM:
-            solve_parallel(*args, 4 * nb.get_num_threads())
+        consts = (self._L, self._Lc, self._kappa, self._kb, self._kt, self.steps, self.coarse_steps, self.tol,
+                  self.max_iter)
+
+        def run(c: slice) -> None:
+            solve_serial(qf[c], *consts, g[c], use_guess, v[c], pos[c], rot[c], psi_tip[c], uz_tip[c], info[c])
+
+        workers = min(os.cpu_count() or 1, 8)
+        if m >= _PARALLEL_FROM and workers > 1:
+            # rows are independent: contiguous chunks in threads (the kernel releases the GIL) give
+            # exactly what one serial call gives
+            bounds = np.linspace(0, m, 4 * workers + 1).astype(int)
+            with ThreadPoolExecutor(workers) as ex:
+                list(ex.map(run, [slice(lo, hi) for lo, hi in itertools.pairwise(bounds) if hi > lo]))
         else:
-            solve_serial(*args)
+            run(slice(0, m))
         return v, pos, rot, psi_tip, uz_tip, info
 
     def _guess(self, qf: np.ndarray, initial_guess: np.ndarray | None) -> np.ndarray | None:
@@ -893,7 +894,7 @@ class Cosserat(KinematicModel):
         """
         qf, lead = self._check_q(q)
         n = self.n_tubes
-        v = np.ascontiguousarray(np.broadcast_to(np.asarray(uz0, dtype=np.float64), (*lead, n)).reshape(-1, n))
+        v = np.array(np.broadcast_to(np.asarray(uz0, dtype=np.float64), (*lead, n)).reshape(-1, n))
         m = qf.shape[0]
         r = np.empty((m, n))
         J = np.empty((m, n, n))

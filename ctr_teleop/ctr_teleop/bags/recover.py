@@ -62,15 +62,12 @@ def _rewrite(scan: ScanResult) -> None:
     tmp = scan.path.with_suffix(".mcap.recovering")
     tmp.unlink(missing_ok=True)
     out = McapWriter(tmp, flush_interval=1e9)
-    used = {m.channel_id for m in scan.messages} | set(scan.channels)
-    for s in scan.schemas.values():
-        out.add_schema(s)
-    for cid in sorted(used):
-        if cid in scan.channels:
-            out.add_channel(scan.channels[cid])
+    schema_ids = {s.id: out.add_schema(s.name, s.encoding, s.data) for s in scan.schemas.values()}
+    channel_ids = {c.id: out.add_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
+                   for c in sorted(scan.channels.values(), key=lambda c: c.id)}
     for m in sorted(scan.messages, key=lambda m: m.log_time):
-        if m.channel_id in scan.channels:
-            out.write(m.channel_id, m.log_time, m.data, m.publish_time)
+        if m.channel_id in channel_ids:
+            out.write(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time)
     out.close()
     scan.path.replace(scan.path.with_suffix(".mcap.orig"))
     tmp.replace(scan.path)

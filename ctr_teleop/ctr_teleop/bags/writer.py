@@ -13,7 +13,7 @@ from pathlib import Path
 
 from . import metadata as md
 from .errors import BagError
-from .mcap_io import Channel, McapWriter, Schema
+from .mcap_io import McapWriter
 from .typedefs import message_definition
 
 
@@ -68,14 +68,12 @@ class BagWriter:
     def _register(self, topic: md.TopicRecord) -> None:
         f = self._file
         assert f is not None
-        schema = next((s for s in f.schemas if s.name == topic.type), None)
-        if schema is None:
+        schema_id = f.schemas.get(topic.type)
+        if schema_id is None:
             msgdef, encoding = self._defs[topic.type]
-            schema = Schema(len(f.schemas) + 1, topic.type, encoding, msgdef.encode())
-            f.add_schema(schema)
-        cid = len(f.channels) + 1
-        f.add_channel(Channel(cid, schema.id, topic.name, topic.serialization_format,
-                              {"offered_qos_profiles": md.qos_yaml(topic.offered_qos_profiles)}))
+            schema_id = f.add_schema(topic.type, encoding, msgdef.encode())
+        cid = f.add_channel(topic.name, topic.serialization_format, schema_id,
+                            {"offered_qos_profiles": md.qos_yaml(topic.offered_qos_profiles)})
         self._channel[topic.name] = cid
 
     def add_topic(self, name: str, msgtype: str, offered_qos_profiles: list[dict] | None = None,
