@@ -163,3 +163,68 @@ def test_sigkilled_recorder_at_1khz_is_recoverable(ros, ros_env, tmp_path):
     assert seqs == list(range(n))  # all of them, in order: none dropped at 1 kHz
     assert cli(["report", str(bag)]) == 0
     assert f"{n} messages were recovered" in (bag / "report" / "report.md").read_text()
+
+
+def test_recorded_targets_replayed_into_simulator_and_policy_reproduce_the_session(ros, tmp_path):
+    """Record sim + policy following a path, replay only `target` into a fresh sim + policy, compare tips."""
+    from rclpy.parameter import Parameter
+
+    from ctr_policy.policy_node import PolicyNode
+    from ctr_teleop.path_node import PathNode
+
+    home_tip = FK.tip_position(C.project(RIG, RIG.home_configuration))
+    wp = tmp_path / "wp.csv"
+    pts = (home_tip, home_tip + np.array([-0.008, 0.005, 0.003]), home_tip + np.array([-0.012, -0.002, 0.006]))
+    wp.write_text("\n".join(",".join(f"{v:.6f}" for v in p) for p in pts))
+    bag = tmp_path / "policy_session"
+    pol = [Parameter("policy", value="dls")]
+    ros.add(SimNode(context=ros.context))
+    ros.add(PolicyNode(context=ros.context, parameter_overrides=pol))
+    rec = ros.add(RecordNode(["-o", str(bag), "target", "tip_pose"], context=ros.context))
+    announcer = ros.node("target_announcer").create_publisher(PointStamped, "target", 10)  # the topic exists now
+    assert ros.wait_for(lambda: rec._subs.get("/tip_pose") and rec._subs.get("/target"), 30)
+    assert announcer.get_subscription_count() >= 2  # policy and recorder
+    path = ros.add(PathNode(context=ros.context, parameter_overrides=[
+        Parameter("path", value=str(wp)), Parameter("speed", value=0.01), Parameter("start_delay", value=1.5)]))
+    # the path holds its (home) start point for start_delay, so the recorder's late subscription to
+    # `target` (topics are discovered from the graph) misses no motion
+    time.sleep(path.path.duration + 2.5)
+    ros.executor.remove_node(path)
+    time.sleep(0.2)
+    rec.stop()
+    recorded = [(t, c.topic, deserialize(d, c.msgtype)) for c, t, d in Reader(bag).__enter__().messages()]
+    t0 = next(t for t, topic, _ in recorded if topic == "/target")
+    rec_tips = np.array([[(t - t0) * 1e-9, *_tip(m)] for t, topic, m in recorded if topic == "/tip_pose" and t >= t0])
+
+    ros.add(SimNode(context=ros.context, namespace="replay"))
+    ros.add(PolicyNode(context=ros.context, namespace="replay", parameter_overrides=pol))
+    probe = ros.node("replay_probe")
+    tips: list[tuple[int, np.ndarray]] = []
+    first_target: list[int] = []
+    probe.create_subscription(PoseStamped, "/replay/tip_pose", lambda m: tips.append((time.time_ns(), _tip(m))), 1000)
+    probe.create_subscription(PointStamped, "/replay/target",
+                              lambda m: first_target or first_target.append(time.time_ns()), 10)
+    assert ros.wait_for(lambda: len(tips) > 5)
+    player = ros.add(PlayNode([str(bag), "--topics", "target", "--remap", "target:=/replay/target"],
+                              context=ros.context))
+    assert ros.wait_for(player.done.is_set, timeout=40)
+    time.sleep(0.5)
+    rep = np.array([[(t - first_target[0]) * 1e-9, *p] for t, p in tips if t >= first_target[0]])
+    moved = np.linalg.norm(rec_tips[-1, 1:] - rec_tips[0, 1:])
+    assert moved > 0.008  # the session really moved the tip along the path
+    # the closed loop is re-run, not copied: compare the tip trajectories at equal times, allowing
+    # for a constant delivery/scheduling offset of the replay (best shift within +-1 s); closed-loop
+    # timing jitter on a loaded 2-core machine moves the tip by up to a few tenths of a millimetre
+    t = np.linspace(0.1, min(rec_tips[-1, 0], rep[-1, 0]) - 1.0, 100)
+    a = np.stack([np.interp(t, rec_tips[:, 0], rec_tips[:, k]) for k in (1, 2, 3)], 1)
+
+    def replayed(shift: float) -> np.ndarray:
+        return np.stack([np.interp(t + shift, rep[:, 0], rep[:, k]) for k in (1, 2, 3)], 1)
+
+    shift = min(np.linspace(-1.0, 1.0, 201), key=lambda d: np.linalg.norm(a - replayed(d), axis=1).mean())
+    b = replayed(shift)
+    dev = np.linalg.norm(a - b, axis=1)
+    assert dev.mean() < 1.5e-3 and dev.max() < 4e-3, (dev.mean(), dev.max(), shift)  # the path spans 13 mm
+    b = np.stack([np.interp(rep[-1, 0], rep[:, 0], rep[:, k]) for k in (1, 2, 3)])
+    a = rec_tips[-1, 1:]
+    np.testing.assert_allclose(b, a, atol=1e-3)  # both end at the path's end (within the tolerance)
