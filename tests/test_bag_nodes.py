@@ -212,19 +212,13 @@ def test_recorded_targets_replayed_into_simulator_and_policy_reproduce_the_sessi
     rep = np.array([[(t - first_target[0]) * 1e-9, *p] for t, p in tips if t >= first_target[0]])
     moved = np.linalg.norm(rec_tips[-1, 1:] - rec_tips[0, 1:])
     assert moved > 0.008  # the session really moved the tip along the path
-    # the closed loop is re-run, not copied: compare the tip trajectories at equal times, allowing
-    # for a constant delivery/scheduling offset of the replay (best shift within +-1 s); closed-loop
-    # timing jitter on a loaded 2-core machine moves the tip by up to a few tenths of a millimetre
-    t = np.linspace(0.1, min(rec_tips[-1, 0], rep[-1, 0]) - 1.0, 100)
-    a = np.stack([np.interp(t, rec_tips[:, 0], rec_tips[:, k]) for k in (1, 2, 3)], 1)
+    # the closed loop is re-run, not copied, and its timing on a loaded machine varies by tenths of a
+    # second: compare the paths the tip took (each trajectory's distance to the other, both ways)
+    def dist(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x[:, None, 1:] - y[None, :, 1:], axis=2).min(axis=1)
 
-    def replayed(shift: float) -> np.ndarray:
-        return np.stack([np.interp(t + shift, rep[:, 0], rep[:, k]) for k in (1, 2, 3)], 1)
-
-    shift = min(np.linspace(-1.0, 1.0, 201), key=lambda d: np.linalg.norm(a - replayed(d), axis=1).mean())
-    b = replayed(shift)
-    dev = np.linalg.norm(a - b, axis=1)
-    assert dev.mean() < 1.5e-3 and dev.max() < 4e-3, (dev.mean(), dev.max(), shift)  # the path spans 13 mm
+    dev = np.concatenate([dist(rep, rec_tips), dist(rec_tips, rep)])
+    assert dev.mean() < 6e-4 and dev.max() < 3e-3, (dev.mean(), dev.max())  # the path spans 13 mm
     b = np.stack([np.interp(rep[-1, 0], rep[:, 0], rep[:, k]) for k in (1, 2, 3)])
     a = rec_tips[-1, 1:]
     np.testing.assert_allclose(b, a, atol=1e-3)  # both end at the path's end (within the tolerance)
