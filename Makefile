@@ -25,6 +25,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest
 
+train: $(STAMP)
+	$(VENV)/bin/ctr-train ctr_policy/ctr_policy/configs/ppo.yaml --install
+
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 

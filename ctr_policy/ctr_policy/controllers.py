@@ -76,30 +76,50 @@ class DLSController(Controller):
 
     name = "dls"
 
-    def __init__(self, damping: float = 1e-5, gain: float = 1.0):
+    def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1):
         self.damping = damping
         self.gain = gain
+        self.inner_iterations = inner_iterations  # > 1: Gauss-Newton on the model within one step's limits
 
     def delta(self, core: ReachCore) -> np.ndarray:
         from ctr_description.constraints import project
 
         S = core.step_limits
-        J = numerical_jacobian(core.model, core.q) * S[None, None, :]
-        e = self.gain * (core.goal - core.tip_meas)
+        total = self._one(core, core.q, core.goal - core.tip_meas, limit=self.inner_iterations == 1)
+        for _ in range(self.inner_iterations - 1):
+            q = project(core.robot, core.q + total)
+            e = core.goal - (core.model.tip_position(q) + (core.tip_meas - core.tip))
+            total = (q - core.q) + self._one(core, q, e, limit=False)
+        return self._fit(total / S) * S
+
+    @staticmethod
+    def _fit(a: np.ndarray) -> np.ndarray:
+        """Scale a to the step limits; a move of up to 3 steps is split into equal whole steps so that
+        the last one lands on the goal instead of a saturated step leaving a small remainder."""
+        m = np.max(np.abs(a), axis=1, keepdims=True)
+        k = np.where(m <= 3.0, np.ceil(m - 1e-9), m)
+        return a / np.maximum(1.0, k)
+
+    def _one(self, core: ReachCore, q0: np.ndarray, err: np.ndarray, limit: bool = True) -> np.ndarray:
+        from ctr_description.constraints import project
+
+        S = core.step_limits
+        J = numerical_jacobian(core.model, q0) * S[None, None, :]
+        e = self.gain * err
         e = e + getattr(core, "goal_velocity", 0.0)
-        a = self._solve(J, e)
-        applied = project(core.robot, core.q + a * S) - core.q
+        a = self._solve(J, e, limit)
+        applied = project(core.robot, q0 + a * S) - q0
         blocked = np.abs(applied - a * S) > 0.5 * np.abs(a * S) + 1e-12
         blocked[:, core.nt:] = False
         if blocked.any():
             rows = np.flatnonzero(blocked.any(axis=1))
             Jb = J[rows] * (~blocked[rows])[:, None, :]
-            a[rows] = self._solve(Jb, e[rows])
+            a[rows] = self._solve(Jb, e[rows], limit)
         return a * S
 
-    def _solve(self, J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    def _solve(self, J: np.ndarray, e: np.ndarray, limit: bool = True) -> np.ndarray:
         a = damped_pinv_step(J, e, self.damping)
-        return a / np.maximum(1.0, np.max(np.abs(a), axis=1, keepdims=True))
+        return self._fit(a) if limit else a
 
 
 class PolicyController(Controller):
@@ -138,43 +158,53 @@ class PolicyController(Controller):
     def from_model(cls, model, venv, cfg: dict[str, Any]) -> PolicyController:
         """Wrap a model being trained, with the live normalisation statistics of its VecNormalize."""
         norm = None
-        if hasattr(venv, "obs_rms") and getattr(venv, "norm_obs", False) and not isinstance(venv.obs_rms, dict):
-            norm = {"mean": venv.obs_rms.mean.copy(), "var": venv.obs_rms.var.copy(),
-                    "epsilon": venv.epsilon, "clip_obs": venv.clip_obs, "norm_obs": True}
+        if hasattr(venv, "obs_rms") and getattr(venv, "norm_obs", False):
+            rms = venv.obs_rms
+            stats = ({k: {"mean": r.mean.copy(), "var": r.var.copy()} for k, r in rms.items()}
+                     if isinstance(rms, dict) else {"mean": rms.mean.copy(), "var": rms.var.copy()})
+            norm = {**stats, "epsilon": venv.epsilon, "clip_obs": venv.clip_obs, "norm_obs": True}
         env_cfg = dict(cfg.get("env", {}))
         base = venv.venv if hasattr(venv, "venv") else venv
         # The tolerance feature must lie where training has been (its normalisation is learnt from it).
         return cls(model, env_cfg, norm, base.core.current_tolerance())
 
-    def normalise(self, obs: np.ndarray) -> np.ndarray:
-        """Apply the training-time observation normalisation."""
+    def normalise(self, obs, stats: dict[str, Any] | None = None):
+        """Apply the training-time observation normalisation (flat or per Dict key)."""
         if not self.norm or not self.norm.get("norm_obs", True):
             return obs
-        mean, var = np.asarray(self.norm["mean"]), np.asarray(self.norm["var"])
+        if isinstance(obs, dict):
+            return {k: self.normalise(v, self.norm[k]) if k in self.norm else v for k, v in obs.items()}
+        st = stats or self.norm
+        mean, var = np.asarray(st["mean"]), np.asarray(st["var"])
         z = (obs - mean) / np.sqrt(var + self.norm["epsilon"])
         return np.clip(z, -self.norm["clip_obs"], self.norm["clip_obs"]).astype(np.float32)
 
     def delta(self, core: ReachCore) -> np.ndarray:
-        obs = self.normalise(core.observation())
+        from gymnasium import spaces
+
+        goal = isinstance(self.model.observation_space, spaces.Dict)
+        obs = self.normalise(core.goal_observation() if goal else core.observation())
         a, _ = self.model.predict(obs, deterministic=True)
         return core.action_to_delta(a)
 
 
 class HybridController(Controller):
-    """The policy until the tip is within `switch` of the goal, then constrained DLS on the model."""
+    """The policy until the tip is within `switch` of the goal (or after `stall_steps`), then constrained DLS."""
 
     name = "hybrid"
 
-    def __init__(self, policy: PolicyController, switch: float = 1e-3, dls: DLSController | None = None):
+    def __init__(self, policy: PolicyController, switch: float = 2e-3, dls: DLSController | None = None,
+                 stall_steps: int = 100):
         self.policy = policy
         self.switch = switch
-        self.dls = dls or DLSController()
+        self.stall_steps = stall_steps
+        self.dls = dls or DLSController(inner_iterations=4)
         self.env_config = policy.env_config
         self.obs_tolerance = policy.obs_tolerance
 
     def delta(self, core: ReachCore) -> np.ndarray:
         err = np.linalg.norm(core.goal - core.tip_meas, axis=1)
-        near = err < self.switch
+        near = (err < self.switch) | (core.steps >= self.stall_steps)
         out = self.policy.delta(core)
         if near.any():
             out[near] = self.dls.delta(core)[near]

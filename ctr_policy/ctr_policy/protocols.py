@@ -48,6 +48,7 @@ def apply(ctrl: Controller, core: ReachCore, active: np.ndarray) -> float:
         q = project(core.robot, q)
     q[~active] = core.q[~active]
     core.q = q
+    core.steps += active
     core.tip = core.forward(q)
     core._measure(np.arange(core.n_envs))
     return dt
@@ -135,7 +136,7 @@ def make_paths(core: ReachCore, kind: str, n: int, seed: int, length: float = 0.
 
     rng = np.random.default_rng(seed)
     starts, paths = [], []
-    k = int(round(length / spacing)) + 1 if kind == "line" else int(round(2 * np.pi * radius / spacing)) + 1
+    k = round(length / spacing) + 1 if kind == "line" else round(2 * np.pi * radius / spacing) + 1
     while len(paths) < n:
         q0 = sample(core.robot, 1, rng)[0]
         p0 = core.model.tip_position(q0)

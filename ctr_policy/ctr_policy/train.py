@@ -68,6 +68,9 @@ def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, An
             self.history: list[dict[str, Any]] = []
             self.t0 = time.perf_counter()
 
+        def _on_training_start(self) -> None:
+            self.next_at = self.num_timesteps + self.freq  # also right after a resume
+
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next_at:
                 self.next_at += self.freq
@@ -176,10 +179,11 @@ def save_outputs(model, venv, cfg: dict[str, Any], out: Path) -> None:
     if isinstance(venv, VecNormalize):
         venv.save(str(out / "vecnormalize.pkl"))
         rms = venv.obs_rms
-        if not isinstance(rms, dict):
-            (out / "normalization.json").write_text(json.dumps({
-                "mean": rms.mean.tolist(), "var": rms.var.tolist(), "epsilon": float(venv.epsilon),
-                "clip_obs": float(venv.clip_obs), "norm_obs": bool(venv.norm_obs)}, indent=1))
+        stats = ({k: {"mean": r.mean.tolist(), "var": r.var.tolist()} for k, r in rms.items()}
+                 if isinstance(rms, dict) else {"mean": rms.mean.tolist(), "var": rms.var.tolist()})
+        (out / "normalization.json").write_text(json.dumps({
+            **stats, "epsilon": float(venv.epsilon), "clip_obs": float(venv.clip_obs),
+            "norm_obs": bool(venv.norm_obs)}, indent=1))
     (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     base = venv.venv if isinstance(venv, VecNormalize) else venv
     robot = base.core.robot
@@ -249,15 +253,36 @@ def main(argv: list[str] | None = None) -> int:
 SHIPPED_FILES = ("model.zip", "normalization.json", "config.yaml", "robot.yaml", "metrics.json")
 
 
-def install_policy(run_dir: Path, name: str = "rig_3tube_ppo") -> Path:
-    """Copy a run's model, normalisation, config, robot and metrics into ctr_policy/policies/<name>."""
+def normalization_json(vecnormalize_pkl: Path) -> dict[str, Any]:
+    """Observation normalisation statistics of a saved VecNormalize, as plain JSON data."""
+    import pickle
+
+    with open(vecnormalize_pkl, "rb") as f:
+        vn = pickle.load(f)
+    return {"mean": vn.obs_rms.mean.tolist(), "var": vn.obs_rms.var.tolist(), "epsilon": float(vn.epsilon),
+            "clip_obs": float(vn.clip_obs), "norm_obs": bool(vn.norm_obs)}
+
+
+def install_policy(run_dir: Path, name: str = "rig_3tube_ppo", checkpoint_steps: int | None = None) -> Path:
+    """Copy a run's model (or a checkpoint), normalisation, config, robot, metrics into policies/<name>."""
     import shutil
 
+    run_dir = Path(run_dir)
     dest = Path(__file__).parent / "policies" / name
     dest.mkdir(parents=True, exist_ok=True)
     for f in SHIPPED_FILES:
         if (run_dir / f).exists():
             shutil.copy2(run_dir / f, dest / f)
+    if checkpoint_steps is not None:
+        ck = run_dir / "checkpoints"
+        shutil.copy2(ck / f"model_{checkpoint_steps}_steps.zip", dest / "model.zip")
+        norm = normalization_json(ck / f"model_vecnormalize_{checkpoint_steps}_steps.pkl")
+        (dest / "normalization.json").write_text(json.dumps(norm, indent=1))
+    if not (dest / "robot.yaml").exists():
+        from ctr_description import load_robot
+
+        robot = load_robot(yaml.safe_load((dest / "config.yaml").read_text())["env"].get("robot", "rig_3tube"))
+        (dest / "robot.yaml").write_text(yaml.safe_dump({**robot.to_dict(), "digest": robot.digest}, sort_keys=False))
     return dest
 
 

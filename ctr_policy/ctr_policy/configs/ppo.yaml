@@ -6,7 +6,7 @@
 # at 0.5 mm so the 1 mm evaluation threshold has margin.
 algo: ppo
 seed: 0
-total_timesteps: 6_000_000
+total_timesteps: 8_000_000
 n_envs: 64
 torch_threads: 2
 output_dir: runs/ppo_rig_3tube
@@ -21,7 +21,7 @@ env:
   reset_mode: resample
   action_scaling: adaptive
   action_scale_distance: 0.005
-  tolerance: {kind: linear, initial: 0.020, final: 0.0005, n_steps: 3_000_000}
+  tolerance: {kind: linear, initial: 0.020, final: 0.0005, n_steps: 4_000_000}
 normalize: {obs: true, reward: true, clip_obs: 10.0}
 algo_kwargs:
   n_steps: 128

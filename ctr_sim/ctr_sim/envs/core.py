@@ -15,8 +15,7 @@ import numpy as np
 
 from ctr_description import Robot, load_robot
 from ctr_description.constraints import project, sample, translation_bounds
-from ctr_sim.kinematics import KinematicModel, make_model
-from ctr_sim.kinematics import arc_chain
+from ctr_sim.kinematics import KinematicModel, arc_chain, make_model
 
 from . import rewards
 from .tolerance import ToleranceSchedule

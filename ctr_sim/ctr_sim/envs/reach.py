@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -20,11 +20,11 @@ class CtrReachEnv(gym.Env):
     """One CTR reach environment with a flat observation (thesis eq. 3.5, optionally the error vector).
 
     The tolerance curriculum follows the total training steps of all parallel environments, which a
-    single environment cannot know: the trainer sets it with set_total_steps (ctr_policy's
+X
     ToleranceCallback does), or count_steps=True makes this environment count its own steps.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, config: ReachConfig | None = None, count_steps: bool = False, **kwargs: Any):
         self.core = ReachCore(1, config, count_steps=count_steps, **kwargs)

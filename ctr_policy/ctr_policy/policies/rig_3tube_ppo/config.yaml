@@ -1,0 +1,56 @@
+algo: ppo
+seed: 0
+total_timesteps: 3000000
+n_envs: 64
+torch_threads: 2
+output_dir: runs/ppo_resume
+env:
+  robot: rig_3tube
+  model: constant_curvature
+  max_steps: 50
+  reward: dense
+  reward_scale: 1000.0
+  goal_features: vector
+  joint_representation: proprioceptive
+  reset_mode: resample
+  action_scaling: adaptive
+  action_scale_distance: 0.005
+  tolerance:
+    kind: linear
+    initial: 0.02
+    final: 0.0005
+    n_steps: 4000000
+normalize:
+  obs: true
+  reward: true
+  clip_obs: 10.0
+algo_kwargs:
+  n_steps: 128
+  batch_size: 2048
+  n_epochs: 5
+  gamma: 0.95
+  gae_lambda: 0.95
+  learning_rate: 0.0003
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.45
+  max_grad_norm: 0.5
+policy_kwargs:
+  net_arch:
+    pi:
+    - 256
+    - 256
+    vf:
+    - 256
+    - 256
+  log_std_init: -0.5
+eval:
+  freq: 1000000
+  n_targets: 200
+  success_tolerance: 0.001
+checkpoint_freq: 1000000
+provenance: 'ctr-train ppo total_timesteps=8000000 env.tolerance.n_steps=4000000 (stopped
+  at its 4M checkpoint because the shared CPU was saturated), then ctr-train ppo total_timesteps=3000000
+  env.tolerance.n_steps=4000000 --resume <run>/checkpoints/model_4000000_steps.zip:
+  7.0M environment steps in all, seed 0'
+total_environment_steps: 7006464

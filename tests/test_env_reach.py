@@ -1,0 +1,176 @@
+"""Reach environments: env checker, batched VecEnv = N single envs, constraints after every action, options."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ctr_sim.envs  # noqa: F401  (registers the environments)
+from ctr_description import load_robot
+from ctr_description.constraints import is_feasible
+from ctr_sim.envs import CtrReachEnv, CtrReachGoalEnv
+from ctr_sim.envs.vec import CtrReachVecEnv
+from ctr_sim.kinematics import ConstantCurvature
+
+
+@pytest.mark.parametrize("env_id", ["CtrReach-v0", "CtrReachGoal-v0"])
+@pytest.mark.parametrize("kw", [{}, {"goal_features": "vector", "action_scaling": "adaptive"},
+                                {"joint_representation": "egocentric", "reward": "normalised",
+                                 "domain_randomisation": 0.2, "tip_noise": 1e-4, "rotation_noise": 0.01}])
+def test_env_checker_passes(env_id, kw):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_thesis_observation_layout():
+    env = CtrReachEnv()
+    obs, _ = env.reset(seed=3)
+    core = env.core
+    assert obs.shape == (11,)  # 3 x (cos, sin, beta) + |e| + delta (eq. 3.5)
+    a = core.q[0, 3:]
+    np.testing.assert_allclose(obs[0:9:3], np.cos(a), atol=1e-6)
+    np.testing.assert_allclose(obs[1:9:3], np.sin(a), atol=1e-6)
+    e = np.linalg.norm(core.goal[0] - core.tip[0])
+    assert obs[9] == pytest.approx(e / core.cfg.error_scale, rel=1e-5)
+    assert obs[10] == pytest.approx(0.020 / core.cfg.error_scale, rel=1e-5)
+
+
+def test_goal_is_reachable_forward_kinematics_and_start_feasible():
+    env = CtrReachEnv(reset_mode="resample")
+    fk = ConstantCurvature(load_robot("rig_3tube"))
+    for s in range(20):
+        env.reset(seed=s)
+        assert is_feasible(env.core.robot, env.core.q[0])
+        np.testing.assert_allclose(env.core.tip[0], fk.tip_position(env.core.q[0]), atol=1e-12)
+        assert np.all(np.abs(env.core.goal[0]) < 0.2)
+
+
+def test_actions_bounded_and_constraints_hold_after_every_step():
+    env = CtrReachEnv(max_steps=1000, tolerance=1e-9)
+    env.reset(seed=0)
+    robot = env.core.robot
+    rng = np.random.default_rng(1)
+    for _ in range(400):
+        q_prev = env.core.q[0].copy()
+        a = rng.choice([-5.0, 5.0], size=6)  # out of range on purpose: clipped to ±1
+        _, _, _, _, info = env.step(a.astype(np.float32))
+        assert is_feasible(robot, env.core.q[0])
+        dq = env.core.q[0] - q_prev
+        assert np.all(np.abs(dq[:3]) <= 1e-3 + 1e-12)
+        assert np.all(np.abs(dq[3:]) <= math.radians(5) + 1e-12)
+        np.testing.assert_allclose(info["delta_q"], dq, atol=1e-15)
+
+
+def test_episode_ends_on_success_and_at_step_limit():
+    env = CtrReachEnv(max_steps=7, tolerance=1e-9)
+    env.reset(seed=0)
+    for _k in range(7):
+        _, _, term, trunc, _ = env.step(np.zeros(6, dtype=np.float32))
+    assert trunc and not term
+    env = CtrReachEnv(tolerance=0.5)  # everything is within 0.5 m
+    env.reset(seed=0)
+    _, r, term, _, info = env.step(np.zeros(6, dtype=np.float32))
+    assert term and info["is_success"] and r == 0.0
+
+
+def test_last_pose_vs_resample():
+    env = CtrReachEnv(reset_mode="last_pose", max_steps=3, tolerance=1e-9)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.ones(6, dtype=np.float32))
+    q_end = env.core.q[0].copy()
+    env.reset()
+    np.testing.assert_array_equal(env.core.q[0], q_end)
+    env = CtrReachEnv(reset_mode="resample")
+    env.reset(seed=0)
+    q0 = env.core.q[0].copy()
+    env.reset()
+    assert not np.allclose(env.core.q[0], q0)
+
+
+def test_adaptive_action_scaling_shrinks_steps_near_goal():
+    env = CtrReachEnv(action_scaling="adaptive", action_scale_distance=0.005)
+    env.reset(seed=0)
+    c = env.core
+    c.goal[0] = c.tip[0] + np.array([0.001, 0, 0])
+    c.tip_meas[0] = c.tip[0]
+    np.testing.assert_allclose(c.action_to_delta(np.ones((1, 6))), 0.2 * c.step_limits[None], rtol=1e-9)
+    c.goal[0] = c.tip[0] + np.array([0.05, 0, 0])
+    np.testing.assert_allclose(c.action_to_delta(np.ones((1, 6))), c.step_limits[None], rtol=1e-9)
+
+
+def _run_singles(n, seed, steps, actions, **kw):
+    envs = [CtrReachEnv(**kw) for _ in range(n)]
+    obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+    out = [np.array(obs)]
+    rews, dones = [], []
+    for t in range(steps):
+        row_o, row_r, row_d = [], [], []
+        for i, e in enumerate(envs):
+            e.set_total_steps(n * t)
+            o, r, term, trunc, _info = e.step(actions[t, i])
+            e.set_total_steps(n * (t + 1))  # the batched env counts all n steps before observing
+            o = e.reset()[0] if term or trunc else e._obs()
+            row_o.append(o)
+            row_r.append(r)
+            row_d.append(term or trunc)
+        out.append(np.array(row_o))
+        rews.append(row_r)
+        dones.append(row_d)
+    return np.array(out), np.array(rews), np.array(dones)
+
+
+@pytest.mark.parametrize("kw", [
+    {"goal_features": "vector", "action_scaling": "adaptive", "tolerance": 0.004, "max_steps": 15},
+    {"reset_mode": "last_pose", "tolerance": {"kind": "linear", "initial": 0.02, "final": 0.001, "n_steps": 2000},
+     "max_steps": 20, "domain_randomisation": 0.1, "tip_noise": 2e-4, "translation_noise": 1e-4,
+     "rotation_noise": 0.01, "reward": "sparse"},
+])
+def test_batched_vecenv_equals_single_envs(kw):
+    n, seed, steps = 6, 100, 120
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, n, 6)).astype(np.float32)
+    o_s, r_s, d_s = _run_singles(n, seed, steps, actions, **kw)
+    venv = CtrReachVecEnv(n, **kw)
+    venv.seed(seed)
+    obs = [venv.reset()]
+    rews, dones = [], []
+    for t in range(steps):
+        o, r, d, _ = venv.step(actions[t])
+        obs.append(o)
+        rews.append(r)
+        dones.append(d)
+    assert np.array(dones).sum() > 3  # episodes did end and reset during the comparison
+    np.testing.assert_array_equal(np.array(dones), d_s)
+    np.testing.assert_allclose(np.array(rews), r_s, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.array(obs), o_s, rtol=1e-6, atol=1e-6)
+
+
+def test_vecenv_terminal_observation_and_tolerance_counts_all_envs():
+    venv = CtrReachVecEnv(8, seed=0, max_steps=5, tolerance={"kind": "linear", "initial": 0.02, "final": 0.001,
+                                                              "n_steps": 80})
+    venv.reset()
+    for _ in range(5):
+        _, _, d, infos = venv.step(np.zeros((8, 6), dtype=np.float32))
+    assert d.all() and all("terminal_observation" in i for i in infos)
+    assert venv.core.total_steps == 40
+    assert venv.core.current_tolerance() == pytest.approx(0.02 - 0.019 * 40 / 80)
+
+
+def test_goal_env_compute_reward_matches_step_reward():
+    env = CtrReachGoalEnv(reward="dense", tolerance=0.002)
+    obs, _ = env.reset(seed=4)
+    for _ in range(10):
+        obs, r, *_rest, info = env.step(env.action_space.sample())
+        r2 = env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        assert r2 == pytest.approx(r, rel=1e-4, abs=1e-4)
+    batch = env.compute_reward(np.zeros((5, 3)), np.ones((5, 3)) * 0.01, [info] * 5)
+    assert batch.shape == (5,)

@@ -1,0 +1,127 @@
+"""Baseline controllers, protocols, the training CLI (config overrides, output folder) and ctr-eval outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ctr_description.constraints import is_feasible
+from ctr_policy.controllers import DLSController, JacobianController, numerical_jacobian
+from ctr_policy.protocols import error_metrics, make_core, path_following, precision, targeting
+from ctr_policy.train import apply_overrides, load_config
+
+
+def test_numerical_jacobian_matches_finite_step():
+    c = make_core(DLSController(), 4, 0)
+    c.reset_envs(np.arange(4))
+    J = numerical_jacobian(c.model, c.q)
+    dq = np.array([1e-6, -2e-6, 1e-6, 1e-4, -2e-4, 1e-4])
+    p1 = c.model.tip_position(c.q + dq)
+    np.testing.assert_allclose(p1 - c.tip, J @ dq, atol=2e-9)
+
+
+def test_jacobian_law_eq312_no_limits():
+    ctrl = JacobianController(gain=2.0, dt=0.1)
+    c = make_core(ctrl, 3, 1)
+    c.reset_envs(np.arange(3))
+    dq = ctrl.delta(c)
+    J = numerical_jacobian(c.model, c.q)
+    np.testing.assert_allclose(J @ dq[..., None], 0.2 * (c.goal - c.tip)[..., None], atol=1e-9)
+    assert not ctrl.constrained
+
+
+def test_dls_respects_step_limits_and_constraints():
+    ctrl = DLSController()
+    r = targeting(ctrl, n_targets=40, seed=3)
+    c = make_core(ctrl, 40, 3)
+    c.reset_envs(np.arange(40))
+    assert np.all(np.abs(ctrl.delta(c)) <= c.step_limits + 1e-12)
+    assert r["metrics"]["success_rate"] > 0.5
+
+
+def test_dls_precision_converges_quadratically_near_goal():
+    ctrl = DLSController()
+    c = make_core(ctrl, 30, 9)
+    c.reset_envs(np.arange(30))
+    from ctr_description.constraints import sample
+
+    q_goal = sample(c.robot, 30, np.random.default_rng(0))
+    c.goal = c.forward(q_goal)
+    c.q = q_goal.copy()
+    c.q[:, 3:] += 0.02  # a nearby start
+    c.tip = c.forward(c.q)
+    c.tip_meas = c.tip.copy()
+    from ctr_policy.protocols import run_episodes
+
+    r = run_episodes(ctrl, c, 1e-7, 10)
+    assert np.mean(r["errors"] < 1e-6) > 0.9
+    assert all(is_feasible(c.robot, q) for q in c.q)
+
+
+def test_path_following_reachable_paths():
+    r = path_following(DLSController(), "circle", n_starts=2, seed=0)
+    d = np.asarray(r["desired"])
+    assert d.shape[0] == 2 and np.allclose(d[:, 0], d[:, -1], atol=1e-9)  # closed circle
+    assert r["metrics"]["mean_error_mm"] < 1.0
+
+
+def test_error_metrics():
+    m = error_metrics(np.array([0.0005, 0.002]), np.array([3, 50]), 0.001)
+    assert m["success_rate"] == 0.5 and m["mean_error_mm"] == pytest.approx(1.25)
+    assert m["max_error_mm"] == pytest.approx(2.0) and m["mean_episode_length"] == 26.5
+
+
+def test_precision_protocol_reports_fraction():
+    r = precision(DLSController(), n_targets=10, seed=0, max_steps=30)
+    assert 0.0 <= r["metrics"]["fraction_under_stop"] <= 1.0
+
+
+def test_config_overrides_and_shipped_configs():
+    cfg = load_config("ppo")
+    cfg2 = apply_overrides(cfg, ["algo_kwargs.gamma=0.9", "env.tolerance.final=0.001", "total_timesteps=1e3"])
+    assert cfg2["algo_kwargs"]["gamma"] == 0.9 and cfg["algo_kwargs"]["gamma"] != 0.9
+    assert cfg2["env"]["tolerance"]["final"] == 0.001
+    for name in ("ppo", "ppo_thesis", "a2c", "ddpg_her", "sac", "td3"):
+        c = load_config(name)
+        assert c["algo"] in ("ppo", "a2c", "ddpg", "sac", "td3")
+    t = load_config("ppo_thesis")["algo_kwargs"]
+    assert (t["n_steps"], t["batch_size"], t["gamma"], t["n_epochs"], t["vf_coef"]) == (512, 32, 0.9, 4, 0.45)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ddpg_her"])
+def test_train_cli_writes_output_folder(tmp_path, algo):
+    from ctr_policy.train import main
+
+    out = tmp_path / algo
+    over = ["total_timesteps=600", "n_envs=4", "eval.freq=300", "eval.n_targets=5", "checkpoint_freq=400"]
+    if algo == "ppo":
+        over += ["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64"]
+    else:
+        over += ["algo_kwargs.learning_starts=300", "algo_kwargs.buffer_size=2000", "env.max_steps=20"]
+    assert main([algo, *over, "--output", str(out)]) == 0
+    for f in ("model.zip", "config.yaml", "robot.yaml", "metrics.json", "vecnormalize.pkl"):
+        assert (out / f).exists(), f
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["evaluations"] and "env_steps_per_s" in metrics
+    if algo == "ppo":  # resume continues from the saved model
+        assert main([algo, *over, "total_timesteps=200", "--output", str(out / "r"),
+                     "--resume", str(out / "model.zip")]) == 0
+
+
+def test_ctr_eval_cli_writes_json_markdown_png(tmp_path):
+    from ctr_policy.evaluate import main
+
+    js = tmp_path / "m.json"
+    assert main(["--controller", "dls,jacobian", "--protocol", "targeting,path", "--targets", "20",
+                 "--starts", "2", "--json", str(js), "--report", str(tmp_path / "rep")]) == 0
+    res = json.loads(js.read_text())
+    assert set(res["controllers"]) == {"dls", "jacobian"}
+    m = res["controllers"]["dls"]["targeting"]
+    for k in ("mean_error_mm", "sd_error_mm", "median_error_mm", "p95_error_mm", "max_error_mm", "success_rate",
+              "mean_episode_length", "compute_ms_per_step"):
+        assert k in m
+    assert (tmp_path / "rep" / "report.md").exists()
+    assert (tmp_path / "rep" / "targeting_errors.png").exists()
+    assert list((tmp_path / "rep").glob("dls_path_*.png"))

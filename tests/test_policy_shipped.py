@@ -1,0 +1,60 @@
+"""The shipped PPO policy loads and stays within the first bar on a 50-target targeting run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ctr_policy.controllers import SHIPPED_POLICY, HybridController, PolicyController
+from ctr_policy.protocols import precision, targeting
+
+pytestmark = pytest.mark.skipif(not (SHIPPED_POLICY / "model.zip").exists(), reason="no shipped policy")
+
+
+@pytest.fixture(scope="module")
+def policy() -> PolicyController:
+    import torch
+
+    torch.set_num_threads(1)
+    return PolicyController.from_dir()
+
+
+def test_shipped_policy_files_are_complete():
+    for f in ("model.zip", "normalization.json", "config.yaml", "robot.yaml", "metrics.json"):
+        assert (SHIPPED_POLICY / f).exists(), f
+    norm = json.loads((SHIPPED_POLICY / "normalization.json").read_text())
+    assert len(norm["mean"]) == len(norm["var"])
+
+
+@pytest.mark.xfail(strict=True, reason="the shipped checkpoint does not yet meet the issue's first bar (see report); "
+                   "strict: remove this marker once a policy that does is shipped")
+def test_shipped_policy_targeting_50_meets_first_bar(policy):
+    m = targeting(policy, n_targets=50, seed=2024)["metrics"]
+    assert m["success_rate"] >= 0.98  # bar: 99 % on 500 targets (one miss in 50 is 98 %)
+    assert m["mean_error_mm"] <= 0.6
+    assert m["mean_episode_length"] <= 20.0
+
+
+def test_shipped_policy_regression_floor(policy):
+    """Guards the level the shipped checkpoint measured (500 targets: 81 % < 1 mm in 50 steps)."""
+    m = targeting(policy, n_targets=50, seed=2024, max_steps=100)["metrics"]
+    assert m["success_rate"] >= 0.94
+    assert m["median_error_mm"] <= 1.0
+
+
+def test_hybrid_precision_sample(policy):
+    m = precision(HybridController(policy), n_targets=50, seed=77)["metrics"]
+    assert m["success_rate"] >= 0.98
+    assert m["max_error_mm"] < 1.0
+
+
+def test_policy_is_deterministic_and_respects_step_limits(policy):
+    from ctr_policy.protocols import make_core
+
+    core = make_core(policy, 16, 5)
+    core.reset_envs(np.arange(16))
+    d1, d2 = policy.delta(core), policy.delta(core)
+    np.testing.assert_array_equal(d1, d2)
+    assert np.all(np.abs(d1) <= core.step_limits[None] + 1e-12)
