@@ -58,3 +58,20 @@ def test_policy_is_deterministic_and_respects_step_limits(policy):
     d1, d2 = policy.delta(core), policy.delta(core)
     np.testing.assert_array_equal(d1, d2)
     assert np.all(np.abs(d1) <= core.step_limits[None] + 1e-12)
+
+
+def test_numpy_actor_matches_the_torch_policy():
+    """The fast numpy forward pass used in the control loop gives the SB3 policy's deterministic action."""
+    import numpy as np
+
+    from ctr_policy.controllers import NumpyActor, PolicyController
+    from ctr_policy.protocols import make_core
+
+    ctrl = PolicyController.from_dir(None)
+    assert isinstance(ctrl.actor, NumpyActor)
+    core = make_core(ctrl, 300, seed=3)
+    core.reset_envs(np.arange(300))
+    obs = ctrl.normalise(core.observation())
+    expected, _ = ctrl.model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(ctrl.actor(obs), expected, atol=1e-5)
+    assert np.abs(expected).max() <= 1.0

@@ -36,7 +36,7 @@ def make_tracker_controller(policy: str, mode: str) -> Controller:
 class StepResult:
     command: np.ndarray  # feasible q to send
     error: float  # |target - measured tip| before the step (m)
-    compute_s: float  # controller time
+    compute_s: float  # controller time: observation, network, action scaling (model_ik: the whole roll-out)
 
 
 class Tracker:
@@ -69,15 +69,19 @@ class Tracker:
         """Next command from the measurements (closed_loop / hybrid), or the model roll-out (model_ik)."""
         q_meas = np.asarray(q_meas, dtype=float)
         err = float(np.linalg.norm(goal - tip_meas))
-        t0 = time.perf_counter()
         if self.mode == "model_ik":
+            t0 = time.perf_counter()
             cmd = self.solve(q_meas, goal)
+            dt = time.perf_counter() - t0
         else:
             self._load(q_meas, tip_meas, goal)
+            t0 = time.perf_counter()
             cmd = q_meas + self._delta()
+            dt = time.perf_counter() - t0
         cmd = project(self.robot, cmd)
-        assert is_feasible(self.robot, cmd)
-        return StepResult(cmd, err, time.perf_counter() - t0)
+        if not is_feasible(self.robot, cmd):  # projection guarantees this; never send otherwise
+            raise RuntimeError(f"projected command {cmd.tolist()} is infeasible")
+        return StepResult(cmd, err, dt)
 
     def solve(self, q_start: np.ndarray, goal: np.ndarray, tip_start: np.ndarray | None = None) -> np.ndarray:
         """Roll the controller out on the internal model from q_start until within tolerance; final q."""

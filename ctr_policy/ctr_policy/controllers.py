@@ -122,6 +122,57 @@ class DLSController(Controller):
         return self._fit(a) if limit else a
 
 
+class NumpyActor:
+    """The deterministic actor of an SB3 on-policy MLP (PPO/A2C) as plain numpy matrix products.
+
+    Torch's per-call overhead dominates single-state inference (~0.3-1 ms); the same network in
+    numpy takes a few tens of microseconds, which a 100 Hz control loop needs. Built only for the
+    architectures it can reproduce exactly (Linear + Tanh/ReLU layers, Box actions); `from_model`
+    returns None otherwise and the caller keeps using model.predict.
+    """
+
+    _ACTS = {"Tanh": np.tanh, "ReLU": lambda x: np.maximum(x, 0.0), "Identity": lambda x: x}
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str]], low: np.ndarray, high: np.ndarray):
+        self.layers = layers
+        self.low, self.high = low, high
+
+    @classmethod
+    def from_model(cls, model) -> NumpyActor | None:
+        import torch
+        from gymnasium import spaces
+
+        pol = getattr(model, "policy", None)
+        if not (isinstance(model.action_space, spaces.Box) and hasattr(pol, "mlp_extractor")
+                and hasattr(pol, "action_net") and isinstance(model.observation_space, spaces.Box)):
+            return None
+        if getattr(pol, "share_features_extractor", True) is False and not isinstance(
+                getattr(pol, "pi_features_extractor", None), torch.nn.Flatten):
+            return None
+        layers: list[tuple[np.ndarray, np.ndarray, str]] = []
+        pending = None
+        for m in [*pol.mlp_extractor.policy_net, pol.action_net]:
+            if isinstance(m, torch.nn.Linear):
+                if pending is not None:
+                    layers.append((*pending, "Identity"))
+                pending = (m.weight.detach().cpu().numpy().astype(np.float64).T,
+                           m.bias.detach().cpu().numpy().astype(np.float64))
+            elif type(m).__name__ in cls._ACTS and pending is not None:
+                layers.append((*pending, type(m).__name__))
+                pending = None
+            else:
+                return None
+        if pending is not None:
+            layers.append((*pending, "Identity"))
+        return cls(layers, model.action_space.low.astype(np.float64), model.action_space.high.astype(np.float64))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        h = np.asarray(obs, dtype=np.float64)
+        for W, b, act in self.layers:
+            h = self._ACTS[act](h @ W + b)
+        return np.clip(h, self.low, self.high)
+
+
 class PolicyController(Controller):
     """A trained SB3 policy with its observation normalisation, acting deterministically."""
 
@@ -132,6 +183,7 @@ class PolicyController(Controller):
         self.env_config = env_config
         self.norm = norm
         self.obs_tolerance = obs_tolerance
+        self.actor = NumpyActor.from_model(model)
 
     @staticmethod
     def _final_tolerance(env_cfg: dict[str, Any]) -> float | None:
@@ -184,7 +236,10 @@ class PolicyController(Controller):
 
         goal = isinstance(self.model.observation_space, spaces.Dict)
         obs = self.normalise(core.goal_observation() if goal else core.observation())
-        a, _ = self.model.predict(obs, deterministic=True)
+        if self.actor is not None:
+            a = self.actor(obs)
+        else:
+            a, _ = self.model.predict(obs, deterministic=True)
         return core.action_to_delta(a)
 
 
