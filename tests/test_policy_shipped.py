@@ -75,3 +75,23 @@ def test_numpy_actor_matches_the_torch_policy():
     expected, _ = ctrl.model.predict(obs, deterministic=True)
     np.testing.assert_allclose(ctrl.actor(obs), expected, atol=1e-5)
     assert np.abs(expected).max() <= 1.0
+
+
+def test_compiled_single_state_policy_equals_the_batched_path():
+    """The control loop's compiled observation + network + scaling gives the general path's increments."""
+    import numpy as np
+
+    from ctr_description import constraints as C
+    from ctr_policy.closed_loop import Tracker
+    from ctr_policy.controllers import PolicyController
+
+    ctrl = PolicyController.from_dir(None)
+    tr = Tracker(ctrl)
+    assert tr.fast is not None
+    rng = np.random.default_rng(4)
+    qs = C.sample(tr.robot, 200, rng)
+    tips = tr.core.forward(qs)
+    goals = tips + rng.normal(0, 0.01, tips.shape) * rng.choice([0.01, 0.3, 1.0, 3.0], (200, 1))
+    for q, tip, goal in zip(qs, tips, goals, strict=True):
+        tr._load(q, tip, goal)
+        np.testing.assert_allclose(tr.fast.delta(q, tip, goal), tr._delta(), rtol=1e-5, atol=1e-9)

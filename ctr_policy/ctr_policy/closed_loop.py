@@ -52,6 +52,9 @@ class Tracker:
         self.robot = self.core.robot
         self.model_ik_steps = model_ik_steps
         self.model_ik_tolerance = model_ik_tolerance
+        from .fast_inference import FastPolicy
+
+        self.fast = FastPolicy.build(controller, self.core)  # compiled one-state path where supported
 
     def _load(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray) -> None:
         c = self.core
@@ -72,6 +75,10 @@ class Tracker:
         if self.mode == "model_ik":
             t0 = time.perf_counter()
             cmd = self.solve(q_meas, goal)
+            dt = time.perf_counter() - t0
+        elif self.fast is not None:
+            t0 = time.perf_counter()
+            cmd = q_meas + self.fast.delta(q_meas, tip_meas, goal)
             dt = time.perf_counter() - t0
         else:
             self._load(q_meas, tip_meas, goal)
