@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
 import yaml
@@ -131,7 +132,8 @@ class NumpyActor:
     returns None otherwise and the caller keeps using model.predict.
     """
 
-    _ACTS = {"Tanh": np.tanh, "ReLU": lambda x: np.maximum(x, 0.0), "Identity": lambda x: x}
+    _ACTS: ClassVar[dict[str, Callable[[np.ndarray], np.ndarray]]] = {
+        "Tanh": np.tanh, "ReLU": lambda x: np.maximum(x, 0.0), "Identity": lambda x: x}
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str]], low: np.ndarray, high: np.ndarray):
         self.layers = layers
