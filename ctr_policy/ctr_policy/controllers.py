@@ -8,8 +8,8 @@ set (every controller but the thesis' Jacobian law, which knows no joint limits)
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
