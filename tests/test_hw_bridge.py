@@ -227,14 +227,18 @@ def test_watchdog_holds_when_commands_stop(rig):
     hold = [e for e in rig.emus["translation"].emulator.realtime_log if e[1] == 0x21]
     assert hold and hold[0][2] == "Run"
     time.sleep(0.3)
-    q = rig.latest(time.monotonic() - 0.15)
-    assert q is not None and abs(q[0] - target[0]) > 0.005  # held far from the target
+    since = time.monotonic()  # a state reported after the hold (polled at 10 Hz; slower under load)
+    assert rig.ros.wait_for(lambda: rig.latest(since) is not None, 3.0)
+    q = rig.latest(since)
+    assert abs(q[0] - target[0]) > 0.005  # held far from the target
     assert rig.node.core.armed and rig.node.core.homed  # the next command may move again
     t0 = time.monotonic()
     while time.monotonic() - t0 < 0.4:
         rig.command(target)
         time.sleep(0.02)
-    q2 = rig.latest(time.monotonic() - 0.1)
+    since = time.monotonic()
+    assert rig.ros.wait_for(lambda: rig.latest(since) is not None, 3.0)
+    q2 = rig.latest(since)
     assert abs(q2[0] - target[0]) < abs(q[0] - target[0])
 
 
