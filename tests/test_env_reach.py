@@ -174,3 +174,39 @@ def test_goal_env_compute_reward_matches_step_reward():
         assert r2 == pytest.approx(r, rel=1e-4, abs=1e-4)
     batch = env.compute_reward(np.zeros((5, 3)), np.ones((5, 3)) * 0.01, [info] * 5)
     assert batch.shape == (5,)
+
+
+def test_cosserat_env_reports_and_penalises_unstable_configurations():
+    """model='cosserat': the stability determinant is exposed; snapping costs reward and can end the episode."""
+    import dataclasses
+
+    import numpy as np
+    import pytest
+
+    from ctr_sim.envs.core import ReachCore
+
+    with pytest.raises(ValueError, match="need model='cosserat'"):
+        ReachCore(2, seed=0, unstable_penalty=1.0)
+    plain = ReachCore(6, seed=0, model="cosserat")
+    core = ReachCore(6, seed=0, model="cosserat", unstable_penalty=100.0, terminate_unstable=True)
+    for c in (plain, core):
+        c.reset_envs(np.arange(6))
+    real_solve = core.model.solve
+
+    def solve_with_env0_unstable(q, *a, **k):  # unstable equilibria are rare on the rig: mark one
+        sol = real_solve(q, *a, **k)
+        stability = sol.stability.copy()
+        stability[0] = -abs(stability[0]) - 1.0
+        return dataclasses.replace(sol, stability=stability)
+
+    core.model.solve = solve_with_env0_unstable
+    act = np.random.default_rng(1).uniform(-1, 1, (6, core.robot.n_joints))
+    r0, term0, _, info0 = plain.step(act)
+    r, term, _, info = core.step(act)
+    np.testing.assert_allclose(core.tip, plain.tip, atol=1e-12)  # the solve's tip is the model's tip
+    assert info["unstable"][0] and not info["unstable"][1:].any()
+    assert not info0["unstable"].any()
+    np.testing.assert_allclose(r[0], r0[0] - 100.0)
+    np.testing.assert_allclose(r[1:], r0[1:])
+    assert term[0] and not info["is_success"][0]
+    np.testing.assert_array_equal(term[1:], term0[1:])

@@ -49,6 +49,10 @@ class ReachConfig:
     action_scaling: str = "fixed"  # adaptive: limits shrink as clip(|e|/d, min, 1) near the goal
     action_scale_distance: float = 0.005  # d of the adaptive scaling (m)
     min_action_scale: float = 0.02
+    # snapping (Cosserat model only): penalty per step spent in an unstable equilibrium (reward units),
+    # and/or end the episode there (thesis §6: unstable configurations as a penalty)
+    unstable_penalty: float = 0.0
+    terminate_unstable: bool = False
     extra: dict = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -66,6 +70,11 @@ class ReachConfig:
             raise ValueError("max_steps, max_translation and max_rotation must be positive")
         if not 0.0 <= self.domain_randomisation < 1.0:
             raise ValueError("domain_randomisation must be in [0, 1)")
+        if (self.unstable_penalty or self.terminate_unstable) and self.model != "cosserat":
+            raise ValueError("unstable_penalty / terminate_unstable need model='cosserat' (the only model "
+                             "with elastic instability)")
+        if self.unstable_penalty < 0:
+            raise ValueError("unstable_penalty must be >= 0")
 
 
 class ReachCore:
@@ -192,7 +201,14 @@ class ReachCore:
         q_new = project(self.robot, self.q + delta)
         applied = q_new - self.q
         self.q = q_new
-        self.tip = self.forward(self.q)
+        watch_stability = self.cfg.unstable_penalty > 0 or self.cfg.terminate_unstable
+        if watch_stability:
+            sol = self.model.solve(self.q)  # one solve gives both the tip and its stability
+            self.tip = sol.position
+            unstable = ~sol.stable
+        else:
+            self.tip = self.forward(self.q)
+            unstable = np.zeros(self.n_envs, dtype=bool)
         self._measure(np.arange(self.n_envs))
         self.steps += 1
         tol = self.current_tolerance()
@@ -202,10 +218,12 @@ class ReachCore:
         err_true = np.linalg.norm(self.goal - self.tip, axis=-1)
         reward = rewards.compute(self.cfg.reward, err_meas, tol, applied, self.cfg.reward_scale,
                                  self.joint_range, self.max_distance)
-        terminated = err_meas <= tol
+        success = err_meas <= tol
+        reward = reward - self.cfg.unstable_penalty * unstable
+        terminated = success | (unstable & self.cfg.terminate_unstable)
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
         info = {"error": err_true, "measured_error": err_meas, "tolerance": np.full(self.n_envs, tol),
-                "is_success": terminated.copy(), "delta_q": applied}
+                "is_success": success.copy(), "delta_q": applied, "unstable": unstable}
         return reward, terminated, truncated, info
 
     # ----------------------------------------------------------------- observations
