@@ -125,3 +125,17 @@ def test_ctr_eval_cli_writes_json_markdown_png(tmp_path):
     assert (tmp_path / "rep" / "report.md").exists()
     assert (tmp_path / "rep" / "targeting_errors.png").exists()
     assert list((tmp_path / "rep").glob("dls_path_*.png"))
+
+
+def test_evaluation_on_another_kinematic_model():
+    """ctr-eval --model cosserat: controllers (a policy trained on constant curvature too) run on the Cosserat model."""
+    from ctr_policy.controllers import DLSController
+    from ctr_policy.evaluate import evaluate
+    from ctr_policy.protocols import make_core
+
+    core = make_core(DLSController(), 4, seed=0, env={"model": "cosserat"})
+    assert core.model.name == "cosserat"
+    out = evaluate(["dls"], ["targeting"], targets=8, seed=0, progress=False, model="cosserat")
+    assert out["results"]["model"] == "cosserat"
+    m = out["results"]["controllers"]["dls"]["targeting"]
+    assert m["n"] == 8 and 0.0 <= m["success_rate"] <= 1.0

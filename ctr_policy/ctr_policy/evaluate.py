@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from ctr_sim.kinematics import MODELS
+
 from . import protocols
 from .controllers import SHIPPED_POLICY, make_controller
 
@@ -19,12 +21,16 @@ PROTOCOLS = ("targeting", "path", "precision")
 
 
 def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
-             seed: int = 0, starts: int = 10, progress: bool = True) -> dict[str, Any]:
-    """Metrics per controller and protocol, plus raw errors and paths for the plots."""
+             seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None) -> dict[str, Any]:
+    """Metrics per controller and protocol, plus raw errors and paths for the plots.
+
+    model: evaluate on this kinematic model (e.g. 'cosserat') instead of the one the policy was trained on.
+    """
     from tqdm import tqdm
 
     results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
-                               "controllers": {}}
+                               "model": model or "as trained", "controllers": {}}
+    env = {"model": model} if model else None
     raw: dict[str, Any] = {}
     jobs = [(c, p) for c in controllers for p in protocol_names]
     for cname, pname in tqdm(jobs, desc="ctr-eval", disable=not progress):
@@ -32,17 +38,17 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
         t0 = time.perf_counter()
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
-            r = protocols.targeting(ctrl, targets, seed, latency=True)
+            r = protocols.targeting(ctrl, targets, seed, latency=True, env=env)
             entry["targeting"] = r["metrics"]
             raw[(cname, "targeting")] = r
         elif pname == "precision":
-            r = protocols.precision(ctrl, targets, seed, latency=True)
+            r = protocols.precision(ctrl, targets, seed, latency=True, env=env)
             entry["precision"] = r["metrics"]
             raw[(cname, "precision")] = r
         else:
             entry["path"] = {}
             for kind in ("line", "circle"):
-                r = protocols.path_following(ctrl, kind, starts, seed)
+                r = protocols.path_following(ctrl, kind, starts, seed, env=env)
                 entry["path"][kind] = r["metrics"]
                 raw[(cname, f"path_{kind}")] = r
             m = [entry["path"][k]["mean_error_mm"] for k in ("line", "circle")]
@@ -151,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write the metrics here")
     ap.add_argument("--report", help="folder for the Markdown table and PNG plots")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--model", choices=sorted(MODELS), help="kinematic model to evaluate on (default: as trained)")
     args = ap.parse_args(argv)
     import torch
 
@@ -163,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     for p in protos:
         if p not in PROTOCOLS:
             ap.error(f"unknown protocol {p!r}")
-    out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts)
+    out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -29,6 +29,8 @@ def make_core(ctrl: Controller, n: int, seed: int, env: dict[str, Any] | None = 
     """An evaluation core: the controller's observation settings, resampled starts, no noise or randomisation."""
     kw = dict(env or {})
     kw.update(ctrl.env_config or {})
+    if env and "model" in env:  # an explicit evaluation model beats the one the policy was trained on
+        kw["model"] = env["model"]
     for k in ("domain_randomisation", "translation_noise", "rotation_noise", "tip_noise"):
         kw[k] = 0.0
     kw["reset_mode"] = "resample"
