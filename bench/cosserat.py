@@ -15,18 +15,10 @@ import time
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import numpy as np
+from timing import best_of
 
 from ctr_description import constraints, load_robot
 from ctr_sim.kinematics import ConstantCurvature, Cosserat
-
-
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def per_call(fn, items, repeats: int = 5) -> float:

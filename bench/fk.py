@@ -10,11 +10,11 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import time
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import numpy as np
+from timing import best_of
 
 from ctr_description import constraints, load_robot
 from ctr_sim.kinematics import ConstantCurvature, DominantStiffness
@@ -52,14 +52,6 @@ def python_cc_tip(robot, q):
         R = R @ Rl
     return p
 
-
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main() -> None:
