@@ -21,6 +21,27 @@ def _require_loopback() -> None:
         raise RuntimeError("refusing to start ROS nodes: ROS_AUTOMATIC_DISCOVERY_RANGE is not LOCALHOST")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> None:
+    """Compile (or load from numba's cache) the kinematics and constraint kernels once, up front.
+
+    On a fresh clone the cache is empty and the first call compiles for seconds; inside a node's
+    timer that would stall a test's robot while its commands pile up.
+    """
+    import numpy as np
+
+    from ctr_description import constraints, load_robot
+    from ctr_sim.kinematics import ConstantCurvature, DominantStiffness
+
+    robot = load_robot("rig_3tube")
+    q = constraints.sample(robot, 600, np.random.default_rng(0))
+    constraints.project(robot, q)
+    for model in (ConstantCurvature(robot), DominantStiffness(robot)):
+        model.tip_pose(q)
+        model.tip_pose(q[0])
+        model.backbone(q[:2], 10)
+
+
 @pytest.fixture(scope="session")
 def ros_env() -> dict[str, str]:
     """Environment for child processes that start ROS nodes (loopback discovery, this run's domain)."""

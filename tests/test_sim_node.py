@@ -190,6 +190,9 @@ def test_sim_node_executable_cross_process(ros, ros_env):
 
 
 def test_sim_node_runs_the_cosserat_model(ros):
+    from ctr_sim.kinematics import Cosserat
+
+    Cosserat(RIG).backbone(C.project(RIG, RIG.home_configuration), 10)  # compile before the node's timer runs
     node = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter("model", value="cosserat")]))
     probe = Probe(ros)
     assert ros.wait_for(lambda: len(probe.tips) > 3 and probe.cmd.get_subscription_count() >= 1)
@@ -198,8 +201,6 @@ def test_sim_node_runs_the_cosserat_model(ros):
     probe.command(RIG.joint_names, target)
     assert ros.wait_for(lambda: probe.states and np.allclose(probe.q(), target, atol=1e-12), timeout=5)
     time.sleep(0.1)
-    from ctr_sim.kinematics import Cosserat
-
     p = probe.tips[-1].pose.position
     np.testing.assert_allclose([p.x, p.y, p.z], Cosserat(RIG).tip_position(target), atol=1e-9)
     assert node.model.name == "cosserat"

@@ -55,6 +55,10 @@ class Tracker:
         from .fast_inference import FastPolicy
 
         self.fast = FastPolicy.build(controller, self.core)  # compiled one-state path where supported
+        if self.fast is not None:  # compile/load it now, not on the first control tick
+            q0 = project(self.robot, self.robot.home_configuration)
+            tip0 = self.core.forward(q0[None])[0]
+            self.fast.delta(q0, tip0, tip0 + 1e-3)
 
     def _load(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray) -> None:
         c = self.core
