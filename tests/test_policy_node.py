@@ -110,3 +110,16 @@ def test_stale_input_stops_commanding_and_stop_service(ros):
     n = len(loop.commands)
     time.sleep(0.3)
     assert loop.policy.state == "idle" and len(loop.commands) <= n + 1
+
+
+def test_tracker_uses_the_node_robot_for_model_based_control_and_the_training_robot_for_policies():
+    from ctr_policy.closed_loop import Tracker
+    from ctr_policy.controllers import DLSController
+
+    assert Tracker(DLSController(), robot="curriculum_3tube").robot.name == "curriculum_3tube"
+    assert Tracker(DLSController(), model="dominant_stiffness").core.model.name == "dominant_stiffness"
+    if "shipped" in POLICIES:
+        from ctr_policy.closed_loop import make_tracker_controller
+
+        tr = Tracker(make_tracker_controller("shipped", "closed_loop"), robot="curriculum_3tube")
+        assert tr.robot.name == "rig_3tube"  # a policy only knows the robot it was trained on

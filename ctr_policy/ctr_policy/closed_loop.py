@@ -43,12 +43,15 @@ class Tracker:
     """Holds a one-environment ReachCore whose state is overwritten by measurements each tick."""
 
     def __init__(self, controller: Controller, mode: str = "closed_loop", model_ik_steps: int = 200,
-                 model_ik_tolerance: float = 5e-5):
+                 model_ik_tolerance: float = 5e-5, robot: str | None = None, model: str | None = None):
+        """robot: used by controllers without a training config (dls); a policy keeps its training robot.
+        model: the internal kinematic model (DLS Jacobians, model_ik roll-outs), default as trained."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.controller = controller
         self.mode = mode
-        self.core = make_core(controller, 1, seed=0, max_steps=model_ik_steps)
+        env = {k: v for k, v in (("robot", robot), ("model", model)) if v}
+        self.core = make_core(controller, 1, seed=0, env=env or None, max_steps=model_ik_steps)
         self.robot = self.core.robot
         self.model_ik_steps = model_ik_steps
         self.model_ik_tolerance = model_ik_tolerance

@@ -48,7 +48,7 @@ class PolicyNode(Node):
             raise NodeConfigError("parameters rate, tolerance and stale_timeout must be > 0")
         try:
             controller = make_tracker_controller(p["policy"], p["mode"])
-            self.tracker = Tracker(controller, p["mode"])
+            self.tracker = Tracker(controller, p["mode"], robot=p["robot"], model=p["model"])
         except (OSError, ValueError, KeyError) as exc:
             raise NodeConfigError(f"parameter policy={p['policy']!r}: cannot load it: {exc}") from None
         self.robot = self.tracker.robot
