@@ -104,7 +104,7 @@ def test_thesis_presets_are_reachable():
 
     ws = Workspace.for_robot(load_robot("rig_3tube"))
     for p in thesis_presets().values():
-        assert ws.contains(p.at(np.linspace(0, p.duration, 300))).all()
+        assert ws.contains(p.at(np.linspace(0, p.duration, 5000))).all()
 
 
 def test_waypoint_files(tmp_path):

@@ -3,7 +3,7 @@
 Built once from the robot description by forward kinematics of uniformly sampled feasible
 configurations, stored as a k-d tree of tip positions, and cached on disk keyed by the
 description's content digest, the model and the sample count. The sampled tips are far from
-uniform in space, so each carries its own radius (distance to its k-th nearest sampled neighbour):
+uniform in space, so each carries its own radius (1.5 x the distance to its 8th nearest sampled neighbour):
 a point is reachable when it lies within the radius of its nearest sampled tip.
 """
 
@@ -20,8 +20,9 @@ from ctr_description import Robot, constraints
 from .kinematics import make_model
 
 DEFAULT_SAMPLES = 200_000
-CACHE_VERSION = 2
-NEIGHBOURS = 8  # local sample spacing: distance to the k-th nearest sampled tip
+CACHE_VERSION = 3
+NEIGHBOURS = 8  # local sample spacing: distance to the k-th nearest sampled tip ...
+RADIUS_FACTOR = 1.5  # ... times this is each sample's radius (1.0 leaves ~0.1 % holes in the interior)
 
 
 def cache_dir() -> Path:
@@ -41,7 +42,7 @@ class Workspace:
         self.tree = cKDTree(self.points)
         if radius is None:
             d, _ = self.tree.query(self.points, k=NEIGHBOURS + 1)
-            radius = d[:, -1]
+            radius = RADIUS_FACTOR * d[:, -1]
         self.radius = np.asarray(radius, dtype=float)
         self.lower = self.points.min(axis=0)
         self.upper = self.points.max(axis=0)
