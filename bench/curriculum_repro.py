@@ -30,6 +30,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300_000)
     ap.add_argument("--targets", type=int, default=200)
     ap.add_argument("--out", type=Path, default=Path("runs/curriculum_repro"))
+    ap.add_argument("--reuse", action="store_true", help="evaluate runs already trained in --out")
     args = ap.parse_args()
     half = args.steps // 2
     schedules = {
@@ -42,7 +43,8 @@ def main() -> None:
         cfg = apply_overrides(load_config(CONFIG), [f"total_timesteps={args.steps}", f"output_dir={args.out / name}"])
         cfg["env"]["tolerance"] = sched
         t0 = time.perf_counter()
-        run = train(cfg)
+        done = args.out / name / "model.zip"
+        run = done.parent if args.reuse and done.exists() else train(cfg)
         ctrl = PolicyController.from_dir(run)
         m = protocols.targeting(ctrl, n_targets=args.targets, seed=0)["metrics"]
         rows[name] = {**m, "train_wall_s": time.perf_counter() - t0, "paper_mm": PAPER_MM[name],

@@ -142,3 +142,24 @@ def test_evaluation_on_another_kinematic_model():
     assert out["results"]["model"] == "cosserat"
     m = out["results"]["controllers"]["dls"]["targeting"]
     assert m["n"] == 8 and 0.0 <= m["success_rate"] <= 1.0
+
+
+def test_her_policy_folder_loads_for_evaluation(tmp_path):
+    """A DDPG+HER training folder loads back (SB3 needs a goal env to rebuild the HER buffer) and acts."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+
+    from ctr_policy.controllers import PolicyController
+    from ctr_policy.protocols import targeting
+
+    exe = Path(sys.executable).parent / "ctr-train"
+    r = subprocess.run([str(exe), "ddpg_her", "total_timesteps=300", "n_envs=2", "eval.freq=100000",
+                        "algo_kwargs.learning_starts=100", "checkpoint_freq=100000", "--output", str(tmp_path / "her")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    ctrl = PolicyController.from_dir(tmp_path / "her")
+    m = targeting(ctrl, n_targets=5, seed=0, max_steps=3)["metrics"]
+    assert m["n"] == 5 and np.isfinite(m["mean_error_mm"])

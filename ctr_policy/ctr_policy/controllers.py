@@ -203,9 +203,14 @@ class PolicyController(Controller):
             p = p.parent
         cfg = yaml.safe_load((p / "config.yaml").read_text())
         algo = {"ppo": PPO, "a2c": A2C, "sac": SAC, "td3": TD3, "ddpg": DDPG}[cfg["algo"].lower()]
-        model = algo.load(str(p / "model.zip"), device=device)
-        norm = json.loads((p / "normalization.json").read_text()) if (p / "normalization.json").exists() else None
         env_cfg = dict(cfg.get("env", {}))
+        env = None
+        if cfg.get("her"):  # SB3 rebuilds a HER replay buffer on load and needs a goal env for it
+            from ctr_sim.envs.vec import CtrReachVecEnv
+
+            env = CtrReachVecEnv(1, goal_env=True, **env_cfg)
+        model = algo.load(str(p / "model.zip"), env=env, device=device)
+        norm = json.loads((p / "normalization.json").read_text()) if (p / "normalization.json").exists() else None
         return cls(model, env_cfg, norm, cls._final_tolerance(env_cfg))
 
     @classmethod
