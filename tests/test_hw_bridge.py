@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import threading
@@ -74,6 +75,24 @@ class Rig:
         msg.name = list(names or NAMES)
         msg.position = [float(v) for v in q]
         self.pub.publish(msg)
+
+    @contextlib.contextmanager
+    def streaming(self, q, period: float = 0.02):
+        """Publish q every `period` seconds (a 50 Hz command stream) for the duration of the block."""
+        stop = threading.Event()
+
+        def run() -> None:
+            while not stop.is_set():
+                self.command(q)
+                time.sleep(period)
+
+        th = threading.Thread(target=run, daemon=True)
+        th.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            th.join()
 
     def home_and_arm(self) -> None:
         r = self.call("home")
@@ -183,21 +202,11 @@ def test_stop_is_feed_hold_then_reset_keeps_home(rig):
     rig.home_and_arm()
     target = mid_config()
     target[3] = 6.0  # a long rotation as well
-    stop_sending = threading.Event()
-
-    def stream():
-        while not stop_sending.is_set():
-            rig.command(target)
-            time.sleep(0.02)
-
-    th = threading.Thread(target=stream, daemon=True)
-    th.start()
-    # stop while both boards are moving (under load the first lines can take a while to go out)
-    assert rig.ros.wait_for(lambda: all(pe.emulator.state == "Run" for pe in rig.emus.values()), 5.0)
-    time.sleep(0.2)
-    r = rig.call("stop")
-    stop_sending.set()
-    th.join()
+    with rig.streaming(target):
+        # stop while both boards are moving (under load the first lines can take a while to go out)
+        assert rig.ros.wait_for(lambda: all(pe.emulator.state == "Run" for pe in rig.emus.values()), 5.0)
+        time.sleep(0.2)
+        r = rig.call("stop")
     assert r.success, r.message
     for b, pe in rig.emus.items():
         log = pe.emulator.realtime_log
@@ -246,28 +255,18 @@ def test_alarm_mid_move_stops_and_marks_unhealthy(rig):
     rig.home_and_arm()
     target = mid_config()
     target[4] = 5.0
-    stop_sending = threading.Event()
-
-    def stream():
-        while not stop_sending.is_set():
-            rig.command(target)
-            time.sleep(0.02)
-
-    th = threading.Thread(target=stream, daemon=True)
-    th.start()
-    time.sleep(0.5)
-    rig.emus["translation"].emulator.press_limit_switch("Y")  # a carriage hits a switch: ALARM:1
-    assert rig.ros.wait_for(lambda: not rig.node.core.healthy, 2.0)
-    assert not rig.node.core.armed and not rig.node.core.homed
-    # the rotation board was held and flushed
-    assert rig.ros.wait_for(lambda: rig.emus["rotation"].emulator.state in ("Idle",), 3.0)
-    assert any(e[1] == 0x21 for e in rig.emus["rotation"].emulator.realtime_log)
-    time.sleep(0.3)
-    n_states = len(rig.states)
-    n_lines = len(rig.emus["rotation"].emulator.lines_received)
-    time.sleep(0.5)
-    stop_sending.set()
-    th.join()
+    with rig.streaming(target):
+        time.sleep(0.5)
+        rig.emus["translation"].emulator.press_limit_switch("Y")  # a carriage hits a switch: ALARM:1
+        assert rig.ros.wait_for(lambda: not rig.node.core.healthy, 2.0)
+        assert not rig.node.core.armed and not rig.node.core.homed
+        # the rotation board was held and flushed
+        assert rig.ros.wait_for(lambda: rig.emus["rotation"].emulator.state in ("Idle",), 3.0)
+        assert any(e[1] == 0x21 for e in rig.emus["rotation"].emulator.realtime_log)
+        time.sleep(0.3)
+        n_states = len(rig.states)
+        n_lines = len(rig.emus["rotation"].emulator.lines_received)
+        time.sleep(0.5)
     assert len(rig.states) == n_states  # no stale joint_states
     assert len(rig.emus["rotation"].emulator.lines_received) == n_lines  # nothing sent
     assert rig.ros.wait_for(lambda: any(
