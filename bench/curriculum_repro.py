@@ -1,8 +1,9 @@
 """Seed 003 reproduced: DDPG+HER on curriculum_3tube with the Cosserat model, three tolerance schedules.
 
 Trains constant (1 mm), linear and exponential (20 -> 1 mm over the first half) schedules with
-`ctr_policy/configs/ddpg_her_curriculum.yaml`, evaluates each final policy with the thesis
-targeting protocol on the same robot and model, prints the final errors next to the paper's
+`ctr_policy/configs/ddpg_her_curriculum.yaml`, evaluates each final policy with the targeting
+protocol on the same robot and model (at the config's 150-step limit, the authors' episode length,
+and at the thesis' 50), prints the final errors next to the paper's
 (1.4 / 4.8 / 2.9 mm), and writes training curves (PNG) and the numbers (JSON) to --out.
 Run: .venv/bin/python bench/curriculum_repro.py [--steps 300000] [--targets 200]
 """
@@ -46,12 +47,16 @@ def main() -> None:
         done = args.out / name / "model.zip"
         run = done.parent if args.reuse and done.exists() else train(cfg)
         ctrl = PolicyController.from_dir(run)
-        m = protocols.targeting(ctrl, n_targets=args.targets, seed=0)["metrics"]
-        rows[name] = {**m, "train_wall_s": time.perf_counter() - t0, "paper_mm": PAPER_MM[name],
+        limit = int(cfg["env"]["max_steps"])
+        m = protocols.targeting(ctrl, n_targets=args.targets, seed=0, max_steps=limit)["metrics"]
+        m50 = protocols.targeting(ctrl, n_targets=args.targets, seed=0, max_steps=50)["metrics"]
+        rows[name] = {**m, "max_steps": limit, "thesis_50_steps": m50, "train_wall_s": time.perf_counter() - t0,
+                      "paper_mm": PAPER_MM[name],
                       "curve": json.loads((run / "metrics.json").read_text()).get("evaluations", [])}
-        print(f"{name:<12} final error {m['mean_error_mm']:.2f} ± {m['sd_error_mm']:.2f} mm "
-              f"(paper {PAPER_MM[name]} mm), success {100 * m['success_rate']:.1f} % < 1 mm, "
-              f"{m['mean_episode_length']:.1f} steps", flush=True)
+        print(f"{name:<12} final error {m['mean_error_mm']:.2f} ± {m['sd_error_mm']:.2f} mm, median "
+              f"{m['median_error_mm']:.2f} mm (paper {PAPER_MM[name]} mm), success {100 * m['success_rate']:.1f} % "
+              f"< 1 mm, {m['mean_episode_length']:.1f} steps ({limit}-step limit); with the thesis' 50-step limit "
+              f"{m50['mean_error_mm']:.2f} mm, {100 * m50['success_rate']:.1f} %", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "curriculum_repro.json").write_text(json.dumps(rows, indent=2))
     import matplotlib

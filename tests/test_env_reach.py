@@ -165,13 +165,18 @@ def test_vecenv_terminal_observation_and_tolerance_counts_all_envs():
     assert venv.core.current_tolerance() == pytest.approx(0.02 - 0.019 * 40 / 80)
 
 
-def test_goal_env_compute_reward_matches_step_reward():
-    env = CtrReachGoalEnv(reward="dense", tolerance=0.002)
+@pytest.mark.parametrize(("bonus", "tol"), [(0.0, 0.002), (10.0, 0.15)])
+def test_goal_env_compute_reward_matches_step_reward(bonus, tol):
+    env = CtrReachGoalEnv(reward="dense", tolerance=tol, success_bonus=bonus)
     obs, _ = env.reset(seed=4)
+    successes = 0
     for _ in range(10):
         obs, r, *_rest, info = env.step(env.action_space.sample())
         r2 = env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
         assert r2 == pytest.approx(r, rel=1e-4, abs=1e-4)
+        successes += bool(info["is_success"])
+    if bonus:  # the 150 mm tolerance makes every step a success, so the bonus is what is compared
+        assert successes == 10 and 0.0 < r <= bonus
     batch = env.compute_reward(np.zeros((5, 3)), np.ones((5, 3)) * 0.01, [info] * 5)
     assert batch.shape == (5,)
 

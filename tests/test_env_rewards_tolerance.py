@@ -18,6 +18,14 @@ def test_dense_and_sparse():
     np.testing.assert_allclose(rewards.sparse(e, 0.001), [0, 0, -1])
 
 
+def test_depth_bonus_pays_for_landing_deep():
+    e = np.array([0.0, 0.00025, 0.001, 0.0011])
+    np.testing.assert_allclose(rewards.depth_bonus(e, 0.001, 10.0), [10.0, 7.5, 0.0, 0.0])
+    np.testing.assert_allclose(rewards.compute("dense", e, 0.001, scale=1000, success_bonus=10.0),
+                               [10.0, 7.5, 0.0, -1.1])
+    np.testing.assert_allclose(rewards.compute("sparse", e, 0.001), rewards.sparse(e, 0.001))
+
+
 def test_normalised_reward_seed000_eq6():
     e = np.array([0.01])
     dq = np.array([[0.001, 0, 0, 0.1, 0, 0]])

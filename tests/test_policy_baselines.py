@@ -98,7 +98,8 @@ def test_train_cli_writes_output_folder(tmp_path, algo):
     from ctr_policy.train import main
 
     out = tmp_path / algo
-    over = ["total_timesteps=600", "n_envs=4", "eval.freq=300", "eval.n_targets=5", "checkpoint_freq=400"]
+    over = ["total_timesteps=600", "n_envs=4", "eval.freq=300", "eval.n_targets=5", "eval.max_steps=7",
+            "checkpoint_freq=400"]
     if algo == "ppo":
         over += ["algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64"]
     else:
@@ -108,8 +109,9 @@ def test_train_cli_writes_output_folder(tmp_path, algo):
         assert (out / f).exists(), f
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["evaluations"] and "env_steps_per_s" in metrics
-    if algo == "ppo":  # resume continues from the saved model
-        assert main([algo, *over, "total_timesteps=200", "--output", str(out / "r"),
+    assert all(e["mean_episode_length"] <= 7 for e in metrics["evaluations"])  # eval.max_steps is honoured
+    if algo == "ppo":  # resume continues from the saved model; options may precede the overrides
+        assert main([algo, "--output", str(out / "r"), *over, "total_timesteps=200",
                      "--resume", str(out / "model.zip")]) == 0
 
 

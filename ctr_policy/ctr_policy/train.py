@@ -82,7 +82,8 @@ def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, An
 
             ctrl = PolicyController.from_model(self.model, venv, cfg)
             res = targeting(ctrl, n_targets=int(eval_cfg.get("n_targets", 200)), seed=12345,
-                            tolerance=float(eval_cfg.get("success_tolerance", 1e-3)), env=env_kwargs(cfg))
+                            tolerance=float(eval_cfg.get("success_tolerance", 1e-3)),
+                            max_steps=int(eval_cfg.get("max_steps", 50)), env=env_kwargs(cfg))
             m = res["metrics"]
             row = {"timesteps": int(self.num_timesteps), "wall_s": time.perf_counter() - self.t0,
                    "tolerance_mm": venv.venv.core.current_tolerance() * 1e3 if hasattr(venv, "venv") else None,
@@ -237,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", help="model .zip to continue training from")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--install", action="store_true", help="copy the result into the package's shipped policy folder")
-    args = ap.parse_args(argv)
+    args = ap.parse_intermixed_args(argv)  # options may come before or after the overrides
     cfg = apply_overrides(load_config(args.config), args.overrides)
     if args.output:
         cfg["output_dir"] = args.output

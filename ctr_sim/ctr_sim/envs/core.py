@@ -37,6 +37,7 @@ class ReachConfig:
     max_rotation: float = math.radians(5.0)  # |Δα| per step (rad), thesis ±5°
     reward: str = "dense"  # dense (eq. 3.11), sparse (eq. 3.9), normalised (seed 000 eq. 6)
     reward_scale: float = 1000.0  # dense reward unit: 1000 -> millimetres (the thesis leaves it open)
+    success_bonus: float = 0.0  # b of the depth bonus b·(1 - e/δ) on success (not in the thesis; 0 = off)
     tolerance: ToleranceSchedule | dict | float | None = None  # None: linear 20 -> 1 mm over 150k steps
     joint_representation: str = "proprioceptive"  # or egocentric (relative to the next inner tube)
     goal_features: str = "norm"  # norm: eq. 3.5 (|e| only); vector: e, e/|e|, log|e| (not in the thesis)
@@ -75,6 +76,8 @@ class ReachConfig:
                              "with elastic instability)")
         if self.unstable_penalty < 0:
             raise ValueError("unstable_penalty must be >= 0")
+        if self.success_bonus < 0:
+            raise ValueError("success_bonus must be >= 0")
 
 
 class ReachCore:
@@ -217,7 +220,7 @@ class ReachCore:
         err_meas = np.linalg.norm(self.measured_error(), axis=-1)
         err_true = np.linalg.norm(self.goal - self.tip, axis=-1)
         reward = rewards.compute(self.cfg.reward, err_meas, tol, applied, self.cfg.reward_scale,
-                                 self.joint_range, self.max_distance)
+                                 self.joint_range, self.max_distance, self.cfg.success_bonus)
         success = err_meas <= tol
         reward = reward - self.cfg.unstable_penalty * unstable
         terminated = success | (unstable & self.cfg.terminate_unstable)
@@ -282,4 +285,4 @@ class ReachCore:
         if self.cfg.reward == "normalised" and delta_q is None:
             delta_q = np.zeros((*err.shape, self.robot.n_joints))
         return rewards.compute(self.cfg.reward, err, self.current_tolerance(), delta_q, self.cfg.reward_scale,
-                               self.joint_range, self.max_distance)
+                               self.joint_range, self.max_distance, self.cfg.success_bonus)

@@ -28,15 +28,28 @@ def normalised(error: np.ndarray, delta_q: np.ndarray, joint_range: np.ndarray, 
     return -alpha * error - beta * np.sqrt(np.sum(dq * dq, axis=-1))
 
 
+def depth_bonus(error: np.ndarray, tolerance: np.ndarray, bonus: float) -> np.ndarray:
+    """bonus·(1 - e/δ) on reaching the goal, 0 outside: pays for landing deep inside the tolerance.
+
+    Not in the thesis. Its rewards are 0 on success whatever the depth, so a policy that creeps in
+    and stops just under δ scores the same as one that lands on the goal.
+    """
+    error = np.asarray(error, dtype=float)
+    return np.where(error <= tolerance, bonus * (1.0 - error / tolerance), 0.0)
+
+
 def compute(kind: str, error: np.ndarray, tolerance: np.ndarray, delta_q: np.ndarray | None = None,
-            scale: float = 1.0, joint_range: np.ndarray | None = None, max_distance: float = 1.0) -> np.ndarray:
-    """Dispatch on the reward name ('dense', 'sparse', 'normalised')."""
+            scale: float = 1.0, joint_range: np.ndarray | None = None, max_distance: float = 1.0,
+            success_bonus: float = 0.0) -> np.ndarray:
+    """Dispatch on the reward name ('dense', 'sparse', 'normalised'), plus the optional depth bonus."""
     if kind == "dense":
-        return dense(error, tolerance, scale)
-    if kind == "sparse":
-        return sparse(error, tolerance)
-    if kind == "normalised":
+        r = dense(error, tolerance, scale)
+    elif kind == "sparse":
+        r = sparse(error, tolerance)
+    elif kind == "normalised":
         if delta_q is None or joint_range is None:
             raise ValueError("the normalised reward needs delta_q and joint_range")
-        return normalised(error, delta_q, joint_range, max_distance)
-    raise ValueError(f"reward must be one of {KINDS}, got {kind!r}")
+        r = normalised(error, delta_q, joint_range, max_distance)
+    else:
+        raise ValueError(f"reward must be one of {KINDS}, got {kind!r}")
+    return r + depth_bonus(error, tolerance, success_bonus) if success_bonus else r
