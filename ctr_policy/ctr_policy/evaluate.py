@@ -21,15 +21,17 @@ PROTOCOLS = ("targeting", "path", "precision")
 
 
 def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
-             seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None) -> dict[str, Any]:
+             seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
+             max_steps: int = 50) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: evaluate on this kinematic model (e.g. 'cosserat') instead of the one the policy was trained on.
+    max_steps: step limit of a targeting episode (thesis: 50).
     """
     from tqdm import tqdm
 
     results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
-                               "model": model or "as trained", "controllers": {}}
+                               "model": model or "as trained", "targeting_max_steps": max_steps, "controllers": {}}
     env = {"model": model} if model else None
     raw: dict[str, Any] = {}
     jobs = [(c, p) for c in controllers for p in protocol_names]
@@ -38,7 +40,7 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
         t0 = time.perf_counter()
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
-            r = protocols.targeting(ctrl, targets, seed, latency=True, env=env)
+            r = protocols.targeting(ctrl, targets, seed, max_steps=max_steps, latency=True, env=env)
             entry["targeting"] = r["metrics"]
             raw[(cname, "targeting")] = r
         elif pname == "precision":
@@ -158,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", help="folder for the Markdown table and PNG plots")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--model", choices=sorted(MODELS), help="kinematic model to evaluate on (default: as trained)")
+    ap.add_argument("--max-steps", type=int, default=50, help="targeting: step limit per episode (thesis: 50)")
     args = ap.parse_args(argv)
     import torch
 
@@ -170,7 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     for p in protos:
         if p not in PROTOCOLS:
             ap.error(f"unknown protocol {p!r}")
-    out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model)
+    if args.max_steps < 1:
+        ap.error(f"--max-steps must be >= 1, got {args.max_steps}")
+    out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model,
+                   max_steps=args.max_steps)
     res = out["results"]
     md = markdown(res)
     print(md)
