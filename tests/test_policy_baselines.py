@@ -120,10 +120,11 @@ def test_ctr_eval_cli_writes_json_markdown_png(tmp_path):
 
     js = tmp_path / "m.json"
     assert main(["--controller", "dls,jacobian", "--protocol", "targeting,path", "--targets", "20",
-                 "--starts", "2", "--json", str(js), "--report", str(tmp_path / "rep")]) == 0
+                 "--starts", "2", "--max-steps", "8", "--json", str(js), "--report", str(tmp_path / "rep")]) == 0
     res = json.loads(js.read_text())
     assert set(res["controllers"]) == {"dls", "jacobian"}
     m = res["controllers"]["dls"]["targeting"]
+    assert res["targeting_max_steps"] == 8 and m["mean_episode_length"] <= 8
     for k in ("mean_error_mm", "sd_error_mm", "median_error_mm", "p95_error_mm", "max_error_mm", "success_rate",
               "mean_episode_length", "compute_ms_per_step"):
         assert k in m
