@@ -11,6 +11,7 @@ from ctr_description.constraints import is_feasible
 from ctr_policy.controllers import DLSController, JacobianController, numerical_jacobian
 from ctr_policy.protocols import error_metrics, make_core, path_following, precision, targeting
 from ctr_policy.train import apply_overrides, load_config
+from ctr_sim.envs.core import ReachConfig
 
 
 def test_numerical_jacobian_matches_finite_step():
@@ -83,9 +84,11 @@ def test_config_overrides_and_shipped_configs():
     cfg2 = apply_overrides(cfg, ["algo_kwargs.gamma=0.9", "env.tolerance.final=0.001", "total_timesteps=1e3"])
     assert cfg2["algo_kwargs"]["gamma"] == 0.9 and cfg["algo_kwargs"]["gamma"] != 0.9
     assert cfg2["env"]["tolerance"]["final"] == 0.001
-    for name in ("ppo", "ppo_thesis", "a2c", "ddpg_her", "sac", "td3", "ddpg_her_curriculum"):
+    for name in ("ppo", "ppo_thesis", "a2c", "ddpg_her", "sac", "td3", "ddpg_her_curriculum",
+                 "ppo_curriculum_cosserat"):
         c = load_config(name)
         assert c["algo"] in ("ppo", "a2c", "ddpg", "sac", "td3")
+        ReachConfig(**c["env"]).validate()  # every env key is a real option with an allowed value
     seed3 = load_config("ddpg_her_curriculum")
     assert (seed3["env"]["robot"], seed3["env"]["model"], seed3["n_envs"], seed3["total_timesteps"]) == (
         "curriculum_3tube", "cosserat", 19, 300_000)
