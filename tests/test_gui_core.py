@@ -19,6 +19,7 @@ from ctr_gui.core import (
     limit_joint,
     parse_number,
     pick_services,
+    reached,
 )
 
 RIG = load_robot("rig_3tube")
@@ -199,3 +200,17 @@ def test_check_target_limits_to_the_workspace():
     assert ok is None and p[2] == 0.2
     with pytest.raises(InputError):
         check_target(np.array([np.nan, 0, 0]), FakeWorkspace())
+
+
+def test_reached_compares_with_tolerances_and_wraps_rotations():
+    q = C.project(RIG, RIG.home_configuration)
+    assert reached(RIG, q, q)
+    m = q.copy()
+    m[0] += 4e-5
+    m[4] += 2 * math.pi - math.radians(0.1)  # the same angle one turn on, 0.1 deg short
+    assert reached(RIG, m, q)
+    m[1] += 1e-4  # 0.1 mm off
+    assert not reached(RIG, m, q)
+    m = q.copy()
+    m[5] += math.radians(0.5)
+    assert not reached(RIG, m, q)

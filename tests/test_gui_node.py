@@ -36,6 +36,14 @@ class Probe:
         self.node.create_subscription(PointStamped, "target", self.targets.append, 100)
         self.state_pub = self.node.create_publisher(JointState, "joint_states", 10)
 
+    def distinct(self) -> list[np.ndarray]:
+        """Commands with the keep-alive repeats (consecutive equal ones) dropped."""
+        out: list[np.ndarray] = []
+        for k in range(len(self.commands)):
+            if not out or not np.array_equal(out[-1], self.q(k)):
+                out.append(self.q(k))
+        return out
+
     def q(self, k: int = -1) -> np.ndarray:
         m = self.commands[k][1]
         return np.array([m.position[list(m.name).index(n)] for n in RIG.joint_names])
@@ -97,18 +105,20 @@ def test_interlocked_move_is_limited_and_never_published_infeasible(gui, qtbot):
     assert (probe.q()[1] + L[1]) * 1e3 == pytest.approx(22.1, abs=1e-9)
     for k in range(len(probe.commands)):
         assert C.is_feasible(RIG, probe.q(k)), probe.q(k)
-    n = len(probe.commands)
-    for bad in ("nan", "inf", "abc", "500"):  # bad entries: message, nothing sent
+    n = len(probe.distinct())
+    for bad in ("nan", "inf", "abc", "500"):  # bad entries: message, nothing new sent
         row(app, 0).entry.setText(bad)
         qtbot.keyClick(row(app, 0).entry, Qt.Key.Key_Return)
         assert "not sent" in app.window.msg.text() or "not a" in app.window.msg.text()
         assert "c62828" in app.window.msg.styleSheet()  # red
     qtbot.wait(300)
-    assert len(probe.commands) == n
+    assert len(probe.distinct()) == n
 
 
 def test_throttle_holds_and_the_last_value_arrives(ros, qtbot):
-    app, probe = make_gui(ros, qtbot, max_rate=10.0)
+    from rclpy.parameter import Parameter
+
+    app, probe = make_gui(ros, qtbot, max_rate=10.0, parameter_overrides=[Parameter("keepalive_period", value=0.0)])
     try:
         t0 = time.monotonic()
         for k in range(60):  # ~100 Hz of slider events for 0.6 s
@@ -128,6 +138,32 @@ def test_throttle_holds_and_the_last_value_arrives(ros, qtbot):
         assert len(probe.commands) == n + 1
     finally:
         app.close()
+
+
+def test_keepalive_repeats_the_last_command_until_measured_there(gui, qtbot):
+    """The bridge's watchdog holds a move after 0.5 s without commands: the GUI repeats until reached."""
+    app, probe = gui
+    row(app, 3).slider.setValue(900)  # one jump of 90 deg, then nothing from the operator
+    qtbot.waitUntil(lambda: len(probe.commands) >= 4, timeout=3000)  # repeats without a robot answering
+    gaps = np.diff([t for t, _ in probe.commands])
+    assert np.all(gaps < 0.4), gaps  # well inside the 0.5 s watchdog
+    for k in range(len(probe.commands)):
+        np.testing.assert_array_equal(probe.q(k), probe.q(0))
+    assert app.window.n_keepalive >= 3
+    q_cmd = probe.q()
+    q_meas = q_cmd.copy()
+    q_meas[3] -= 0.2  # still on the way: the repeats go on
+    probe.state_pub.publish(JointState(name=RIG.joint_names, position=[float(v) for v in q_meas]))
+    n = len(probe.commands)
+    qtbot.waitUntil(lambda: len(probe.commands) >= n + 2, timeout=3000)
+    q_meas[3] = q_cmd[3] + 1e-4  # arrived (within 0.2 deg): quiet
+    probe.state_pub.publish(JointState(name=RIG.joint_names, position=[float(v) for v in q_meas]))
+    qtbot.waitUntil(lambda: app.window.measured_q is not None and abs(app.window.measured_q[3] - q_meas[3]) < 1e-9,
+                    timeout=3000)
+    qtbot.wait(300)
+    n = len(probe.commands)
+    qtbot.wait(700)
+    assert len(probe.commands) == n
 
 
 def test_measured_states_are_shown_but_not_republished(gui, qtbot):
@@ -257,6 +293,10 @@ def test_with_the_simulated_robot_end_to_end(gui, ros, qtbot):
     assert probe.commands == []  # hundreds of measured states, no command
     row(app, 0).slider.setValue(10000)  # tube 1 exposed length 100 mm: 4.7 mm at 10 mm/s
     qtbot.waitUntil(lambda: row(app, 0).measured.text() == "measured: 100.00 mm", timeout=5000)
-    assert len(probe.commands) == 1 and row(app, 0).entry.text() == "100.00"
+    assert len(probe.distinct()) == 1 and row(app, 0).entry.text() == "100.00"
+    qtbot.wait(300)
+    n = len(probe.commands)  # keep-alive repeats while the simulator moved, quiet once it got there
+    qtbot.wait(600)
+    assert len(probe.commands) == n
     assert app.window.tip is not None and app.window.tip[2] > 0.0
     qtbot.waitUntil(lambda: "ctr_sim: simulated robot" in app.window.diag_label.text(), timeout=3000)

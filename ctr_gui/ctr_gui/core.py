@@ -236,6 +236,15 @@ class CommandState:
         return Outcome(qn, f"{what}: {reason}" if reason else what, "warn" if reason else "info")
 
 
+def reached(robot: Robot, measured: np.ndarray, command: np.ndarray, translation_tol: float = 5e-5,
+            rotation_tol: float = math.radians(0.2)) -> bool:
+    """True when measured joints are within 0.05 mm / 0.2° of the command (rotations modulo 2π)."""
+    n = robot.n_tubes
+    d = np.asarray(measured, dtype=float) - np.asarray(command, dtype=float)
+    rot = (d[n:] + np.pi) % (2 * np.pi) - np.pi
+    return bool(np.all(np.abs(d[:n]) <= translation_tol) and np.all(np.abs(rot) <= rotation_tol))
+
+
 T = TypeVar("T")
 
 

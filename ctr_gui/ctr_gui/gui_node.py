@@ -2,12 +2,13 @@
 
 rclpy is spun from a Qt timer on the GUI thread (SingleThreadedExecutor, never blocking), so
 every callback may touch widgets directly. Topics (relative, so `--namespace` selects a robot):
-publishes `joint_commands` (sensor_msgs/JointState, SI, throttled, only on change), `target`
+publishes `joint_commands` (sensor_msgs/JointState, SI, throttled, on change, and repeated every
+`keepalive_period` until joint_states show it reached, so the bridge's watchdog lets it finish), `target`
 (geometry_msgs/PointStamped, ctr_base, m) and `/diagnostics`; subscribes `joint_states`,
 `tip_pose`, `backbone`, `target` (drawn, from any source) and `/diagnostics`. Stop calls every
 std_srvs/Trigger service named `stop` under the namespace; Arm/Disarm calls the std_srvs/SetBool
 services named `arm`. Parameters: `robot`, `model` (for the workspace), `max_rate` (Hz, 30),
-`check_workspace` (true), `frame_id` (ctr_base).
+`check_workspace` (true), `frame_id` (ctr_base), `keepalive_period` (s, 0.2; 0 = off).
 
     gui_node [--robot NAME|FILE] [--namespace NS] [--max-rate HZ] [--screenshot FILE [--wait S]]
              [--ros-args ...]
@@ -100,6 +101,7 @@ def _make_node_class():
             self.declare_parameter("max_rate", 30.0)
             self.declare_parameter("check_workspace", True)
             self.declare_parameter("frame_id", "ctr_base")
+            self.declare_parameter("keepalive_period", 0.2)
             name = self.get_parameter("robot").value
             try:
                 self.robot = load_robot(name)
@@ -109,6 +111,9 @@ def _make_node_class():
             if not self.max_rate > 0:
                 raise ValueError(f"parameter max_rate={self.max_rate}: must be > 0 Hz")
             self.frame_id = str(self.get_parameter("frame_id").value)
+            self.keepalive = float(self.get_parameter("keepalive_period").value)
+            if not self.keepalive >= 0:
+                raise ValueError(f"parameter keepalive_period={self.keepalive}: must be >= 0 s (0 turns it off)")
             self.window = None  # set by GuiApp
             self.bad_states = 0
             self.last_problem = ("info", "")
@@ -272,7 +277,8 @@ class GuiApp:
         model = make_model(model_name, robot_obj)
         # grey cloud of reachable tip positions behind the live view (display only)
         cloud = model.tip_position(constraints.sample(robot_obj, 3000, np.random.default_rng(0)))
-        self.window = MainWindow(robot_obj, self.node, self.node.max_rate, self.workspace.get, cloud)
+        self.window = MainWindow(robot_obj, self.node, self.node.max_rate, self.workspace.get, cloud,
+                                 keepalive_s=self.node.keepalive)
         self.window.cart.set_point_mm(model.tip_position(self.window.state.q) * 1e3)  # start at the home tip
         self.node.window = self.window
         self.executor = SingleThreadedExecutor(context=context)

@@ -33,7 +33,7 @@ from PySide6.QtWidgets import (
 
 from ctr_description import Robot, constraints
 
-from .core import MM, CommandState, DiagnosticsSummary, InputError, JointAxis, Outcome, Throttle, check_target
+from .core import MM, CommandState, DiagnosticsSummary, InputError, JointAxis, Outcome, Throttle, check_target, reached
 
 COLORS = {"info": "#1b5e20", "warn": "#e65100", "error": "#c62828"}
 DIAG_COLORS = {0: "#1b5e20", 1: "#e65100", 2: "#c62828", 3: "#6d4c41"}
@@ -313,7 +313,8 @@ class MainWindow(QMainWindow):
     """The GUI: joint panel, buttons, Cartesian panel, live view, status bar."""
 
     def __init__(self, robot: Robot, backend: Backend, max_rate_hz: float = 30.0, workspace_getter=None,
-                 view_cloud: np.ndarray | None = None, rng: np.random.Generator | None = None):
+                 view_cloud: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                 keepalive_s: float = 0.2):
         super().__init__()
         self.robot = robot
         self.backend = backend
@@ -330,6 +331,12 @@ class MainWindow(QMainWindow):
         self._measured_dirty = False
         self._initialised = False
         self.n_published = 0
+        # The hardware bridge holds a move when commands stop for its watchdog time (0.5 s), so the
+        # last command is repeated every keepalive_s until the measured joints have reached it.
+        self.keepalive_s = float(keepalive_s)
+        self._last_sent: np.ndarray | None = None
+        self._last_sent_t = 0.0
+        self.n_keepalive = 0
         self.setWindowTitle(f"CTR slider GUI — {robot.name}")
 
         self.joints = JointPanel(robot, self.state, self._on_slider, self._on_entry)
@@ -447,6 +454,12 @@ class MainWindow(QMainWindow):
             return
         self.backend.publish_command(q)
         self.n_published += 1
+        self._last_sent, self._last_sent_t = q.copy(), time.monotonic()
+
+    def _keepalive_due(self, now: float) -> bool:
+        if self.keepalive_s <= 0 or self._last_sent is None or now - self._last_sent_t < self.keepalive_s:
+            return False
+        return self.measured_q is None or not reached(self.robot, self.measured_q, self._last_sent)
 
     def _on_target(self, why: str) -> None:
         from .core import parse_number
@@ -484,6 +497,9 @@ class MainWindow(QMainWindow):
         q = self.cmd_throttle.poll(now)
         if q is not None:
             self._publish_command(q)
+        elif self._keepalive_due(now):
+            self.n_keepalive += 1
+            self._publish_command(self._last_sent)
         p = self.target_throttle.poll(now)
         if p is not None:
             self.backend.publish_target(p)
