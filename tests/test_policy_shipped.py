@@ -38,10 +38,10 @@ def test_shipped_policy_targeting_50_meets_first_bar(policy):
 
 
 def test_shipped_policy_regression_floor(policy):
-    """Guards the level the shipped checkpoint measured (500 targets: 81 % < 1 mm in 50 steps)."""
+    """Guards the level the shipped checkpoint measured (500 targets: 83.8 % < 1 mm in 50, 99.2 % in 100 steps)."""
     m = targeting(policy, n_targets=50, seed=2024, max_steps=100)["metrics"]
-    assert m["success_rate"] >= 0.94
-    assert m["median_error_mm"] <= 1.0
+    assert m["success_rate"] >= 0.96  # measured 1.0 on this sample
+    assert m["mean_error_mm"] <= 0.85  # measured 0.78: lands well inside 1 mm, not just under it
 
 
 def test_hybrid_precision_sample(policy):

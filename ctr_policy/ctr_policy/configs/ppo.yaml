@@ -1,9 +1,10 @@
 # Default policy (make train): PPO on rig_3tube, constant-curvature model.
 # Differences from the thesis recipe (Table 3.2) and why: the observation carries the Cartesian error
 # vector (scaled, unit direction, log-norm) instead of only its norm; the per-step action limits
-# (±1 mm, ±5°) shrink linearly within 5 mm of the goal so that fine corrections are easy to express;
-# many batched environments and large PPO batches for throughput on 2 CPU cores; the curriculum ends
-# at 0.5 mm so the 1 mm evaluation threshold has margin.
+# (±1 mm, ±5°) shrink linearly within 2 mm of the goal so that fine corrections are easy to express
+# (5 mm made the policy creep in and stop just under 1 mm); a depth bonus 10·(1 - e/δ) on success
+# pays for landing deep inside the tolerance; many batched environments and large PPO batches for
+# throughput on 2 CPU cores.
 algo: ppo
 seed: 0
 total_timesteps: 8_000_000
@@ -20,7 +21,8 @@ env:
   joint_representation: proprioceptive
   reset_mode: resample
   action_scaling: adaptive
-  action_scale_distance: 0.005
+  action_scale_distance: 0.002
+  success_bonus: 10.0
   tolerance: {kind: linear, initial: 0.020, final: 0.0005, n_steps: 4_000_000}
 normalize: {obs: true, reward: true, clip_obs: 10.0}
 algo_kwargs:

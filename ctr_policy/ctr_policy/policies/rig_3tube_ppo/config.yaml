@@ -1,9 +1,9 @@
 algo: ppo
 seed: 0
-total_timesteps: 3000000
+total_timesteps: 8000000
 n_envs: 64
 torch_threads: 2
-output_dir: runs/ppo_resume
+output_dir: runs/ppo_rig_3tube
 env:
   robot: rig_3tube
   model: constant_curvature
@@ -14,7 +14,8 @@ env:
   joint_representation: proprioceptive
   reset_mode: resample
   action_scaling: adaptive
-  action_scale_distance: 0.005
+  action_scale_distance: 0.002
+  success_bonus: 10.0
   tolerance:
     kind: linear
     initial: 0.02
@@ -45,12 +46,7 @@ policy_kwargs:
     - 256
   log_std_init: -0.5
 eval:
-  freq: 1000000
+  freq: 500000
   n_targets: 200
   success_tolerance: 0.001
 checkpoint_freq: 1000000
-provenance: 'ctr-train ppo total_timesteps=8000000 env.tolerance.n_steps=4000000 (stopped
-  at its 4M checkpoint because the shared CPU was saturated), then ctr-train ppo total_timesteps=3000000
-  env.tolerance.n_steps=4000000 --resume <run>/checkpoints/model_4000000_steps.zip:
-  7.0M environment steps in all, seed 0'
-total_environment_steps: 7006464
