@@ -166,6 +166,21 @@ def test_keepalive_repeats_the_last_command_until_measured_there(gui, qtbot):
     assert len(probe.commands) == n
 
 
+@pytest.mark.parametrize("button", ["stop", "disarm"])
+def test_keepalive_never_resumes_a_stopped_move(gui, qtbot, button):
+    app, probe = gui
+    row(app, 3).slider.setValue(900)
+    qtbot.waitUntil(lambda: app.window.n_keepalive >= 2, timeout=3000)  # repeating, nothing measured
+    if button == "stop":
+        app.window.btn_stop.click()
+    else:
+        app.window._arm(False)
+    qtbot.wait(300)
+    n = len(probe.commands)
+    qtbot.wait(700)
+    assert len(probe.commands) == n
+
+
 def test_measured_states_are_shown_but_not_republished(gui, qtbot):
     app, probe = gui
     q_meas = C.project(RIG, RIG.home_configuration)

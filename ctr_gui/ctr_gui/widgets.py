@@ -428,6 +428,7 @@ class MainWindow(QMainWindow):
     def _stop(self) -> None:
         self.cmd_throttle.reset()
         self.target_throttle.reset()
+        self._last_sent = None  # the keep-alive must never resume a stopped move
         self.cart.follow.setChecked(False)
         called = self.backend.call_stop()
         if self.measured_q is not None:  # the next move starts from where the robot stopped
@@ -438,6 +439,8 @@ class MainWindow(QMainWindow):
         self.message(text + "; follow mode off", "warn" if called else "error")
 
     def _arm(self, on: bool) -> None:
+        if not on:
+            self._last_sent = None  # nor send the old target again after a re-arm
         called = self.backend.call_arm(on)
         self.btn_arm.setText("Disarm" if on else "Arm")
         self.message(f"{'arm' if on else 'disarm'}: called {', '.join(called) or 'nothing'}",
