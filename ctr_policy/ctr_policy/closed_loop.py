@@ -25,19 +25,21 @@ from .controllers import (
     PolicyController,
     control_setup,
     controller_config,
+    shipped_policy,
 )
 
 MODES = ("closed_loop", "model_ik", "hybrid")
 
 
-def make_tracker_controller(policy: str, mode: str) -> Controller:
-    """The controller behind a mode: `policy` is a training folder, 'shipped' or 'dls' (no learning: DLS on
-    the measured tip with an online-corrected Jacobian)."""
+def make_tracker_controller(policy: str, mode: str, robot: str | None = None) -> Controller:
+    """The controller behind a mode: `policy` is a training folder, 'shipped' (the shipped policy of `robot`,
+    controllers.SHIPPED_BY_ROBOT) or 'dls' (no learning: DLS on the measured tip with an online-corrected
+    Jacobian)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if policy == "dls":
         return FeedbackDLSController()
-    pol = PolicyController.from_dir(None if policy in ("", "shipped") else policy)
+    pol = PolicyController.from_dir(shipped_policy(robot) if policy in ("", "shipped") else policy)
     return HybridController(pol) if mode in ("hybrid", "model_ik") else pol
 
 

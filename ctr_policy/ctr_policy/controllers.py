@@ -27,7 +27,16 @@ from .control_state import ControlLimits, ControlState
 from .jacobian_estimator import EstimatorSettings, JacobianEstimator
 from .normalisation import ObsNormalisation
 
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "rig_3tube_ppo"
+POLICY_DIR = Path(__file__).parent / "policies"
+SHIPPED_POLICY = POLICY_DIR / "rig_3tube_ppo"
+# the policy `policy:=shipped` means on each shipped robot description (the rig's by default)
+SHIPPED_BY_ROBOT = {"rig_3tube": "rig_3tube_ppo", "rcm_3tube": "rcm_3tube_ppo_full",
+                    "rcm_1tube": "rcm_1tube_ppo_proximal"}
+
+
+def shipped_policy(robot: str | None = None) -> Path:
+    """The shipped policy folder for a robot description's name (the rig's policy for any other)."""
+    return POLICY_DIR / SHIPPED_BY_ROBOT.get(robot or "", SHIPPED_POLICY.name)
 
 
 def translation_mask(robot: Robot) -> np.ndarray:
@@ -129,10 +138,23 @@ class DLSController(Controller):
 
     name = "dls"
 
-    def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1):
+    def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
+                 active_joints: str = "all"):
         self.damping = damping
         self.gain = gain
         self.inner_iterations = inner_iterations  # > 1: Gauss-Newton on the model within one step's limits
+        self.active_joints = active_joints  # ReachConfig's: 'base' (proximal) and 'tubes' hold the others
+        self._masks: dict[str, np.ndarray] = {}
+
+    def jacobian(self, model: KinematicModel, limits: ControlLimits, q: np.ndarray) -> np.ndarray:
+        """The model's position Jacobians (N, 3, n_joints), held joints' columns zero (they never move)."""
+        J = numerical_jacobian(model, q)
+        if self.active_joints == "all":
+            return J
+        robot = limits.robot
+        if robot.digest not in self._masks:
+            self._masks[robot.digest] = ReachConfig(active_joints=self.active_joints).active_mask(robot)
+        return J * self._masks[robot.digest][None, None, :]
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
         """Later inner iterations use the model's tip at the trial q (the measured one only at the start)."""
@@ -160,7 +182,7 @@ class DLSController(Controller):
         from ctr_description.constraints import project
 
         S = limits.step
-        J = (numerical_jacobian(model, q0) if jacobian is None else jacobian) * S[None, None, :]
+        J = (self.jacobian(model, limits, q0) if jacobian is None else jacobian) * S[None, None, :]
         e = self.gain * err
         a = self._solve(J, e, limit)
         applied = project(limits.robot, q0 + a * S) - q0
@@ -191,15 +213,15 @@ class FeedbackDLSController(DLSController):
     name = "dls_feedback"
 
     def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
-                 settings: EstimatorSettings | None = None):
-        super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations)
+                 settings: EstimatorSettings | None = None, active_joints: str = "all"):
+        super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
         self.estimator = JacobianEstimator(settings)
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
         from ctr_description.constraints import project
 
         S = limits.step
-        J = self.estimator(state.q, state.tip, state.goal, lambda q: numerical_jacobian(model, q), S)
+        J = self.estimator(state.q, state.tip, state.goal, lambda q: self.jacobian(model, limits, q), S)
         D = J - self.estimator.model_jacobian
         total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
         if self.inner_iterations > 1:
@@ -208,7 +230,7 @@ class FeedbackDLSController(DLSController):
             q = project(limits.robot, state.q + total)
             moved = q - state.q
             pred = state.tip + model.tip_position(q) - tip0 + np.einsum("ikj,ij->ik", D, moved)
-            Jq = numerical_jacobian(model, q) + D
+            Jq = self.jacobian(model, limits, q) + D
             total = moved + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
         return self._fit(total / S) * S
 
@@ -413,7 +435,8 @@ class HybridController(Controller):
         self.stall_steps = stall_steps
         self.patience = patience
         self.goal_jump = goal_jump
-        self.dls = dls or FeedbackDLSController(inner_iterations=4)
+        # the refinement moves the joints the policy moves (a proximal policy's tubes stay held)
+        self.dls = dls or FeedbackDLSController(inner_iterations=4, active_joints=policy.active_joints)
         self.env_config = policy.env_config
         self.obs_tolerance = policy.obs_tolerance
         self._goal: np.ndarray | None = None

@@ -19,18 +19,26 @@ import numpy as np
 from ctr_sim.envs.actions import scale_row
 from ctr_sim.envs.observation import observe_row
 
+from ctr_sim.envs.core import ReachConfig
+
 from .control_state import ControlLimits
 from .controllers import NumpyActor, PolicyController
 
 _ACT_CODES = {"Identity": 0, "Tanh": 1, "ReLU": 2}
+_NO_PREFIX = np.zeros(0)
 
 
 @nb.njit(cache=True)
-def _step(q, tip, goal, lengths, lin_lo, lin_span, egocentric, vector, error_scale, tol_feature, size, mean,
-          inv_std, clip_obs, weights, biases, acts, step_limits, adaptive, scale_distance,
+def _step(prefix, q, tip, goal, lengths, lin_lo, lin_span, egocentric, vector, error_scale, tol_feature, size,
+          mean, inv_std, clip_obs, weights, biases, acts, step_limits, adaptive, scale_distance,
           min_scale):  # pragma: no cover - numba
+    # prefix: features before the tubes' (an RCM base's, ctr_sim.envs.observation.base_features); q: the tubes'
+    k = prefix.shape[0]
     obs = np.empty(size)
-    observe_row(obs, q, tip, goal, lengths, lin_lo, lin_span, egocentric, vector, error_scale, tol_feature)
+    obs[:k] = prefix
+    tail = np.empty(size - k)
+    observe_row(tail, q, tip, goal, lengths, lin_lo, lin_span, egocentric, vector, error_scale, tol_feature)
+    obs[k:] = tail
     # training-time observations are float32: round the same way before normalising
     h = np.empty(obs.shape[0])
     for j in range(obs.shape[0]):
@@ -65,8 +73,12 @@ class FastPolicy:
         actor: NumpyActor = ctrl.actor
         observer = ctrl.observer(limits.robot)
         spec, sc = observer.spec, observer.scaling
+        self.observer = observer
+        self.nb = observer.nb
         self.obs_args = (sc.lengths, sc.lin_lo, sc.lin_span, spec.egocentric, spec.vector, float(spec.error_scale),
                          float(spec.tolerance_feature(ctrl.tolerance)), observer.size)
+        self.active = ReachConfig(active_joints=ctrl.active_joints).active_mask(limits.robot)
+        self.n_joints = limits.robot.n_joints
         mean, var = ctrl.norm.flat_stats()
         self.mean = mean
         self.inv_std = 1.0 / np.sqrt(var + ctrl.norm.epsilon)
@@ -74,7 +86,7 @@ class FastPolicy:
         self.weights = nb.typed.List([np.ascontiguousarray(W) for W, _, _ in actor.layers])
         self.biases = nb.typed.List([np.ascontiguousarray(b) for _, b, _ in actor.layers])
         self.acts = np.array([_ACT_CODES[a] for _, _, a in actor.layers], dtype=np.int64)
-        self.step_limits = np.ascontiguousarray(limits.step, dtype=np.float64)
+        self.step_limits = np.ascontiguousarray(limits.step[self.active], dtype=np.float64)
         self.scaling = ctrl.scaling
 
     @classmethod
@@ -86,9 +98,20 @@ class FastPolicy:
         return cls(ctrl, limits) if ok else None
 
     def delta(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Joint increment Δq (2n,) for one measured state and goal."""
+        """Joint increment Δq (n_joints,) for one measured state and goal; held joints (a proximal policy's
+        tubes, a distal one's base) get 0."""
         s = self.scaling
-        return _step(np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(tip, dtype=np.float64),
-                     np.ascontiguousarray(goal, dtype=np.float64), *self.obs_args, self.mean, self.inv_std,
-                     self.clip_obs, self.weights, self.biases, self.acts, self.step_limits, s.adaptive,
-                     float(s.distance), float(s.min_scale))
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        if self.nb:  # float32 like the training-time observation, as the general path does
+            prefix = self.observer._base(q[None]).astype(np.float32).astype(np.float64)[0]
+        else:
+            prefix = _NO_PREFIX
+        d = _step(prefix, q[self.nb:], np.ascontiguousarray(tip, dtype=np.float64),
+                  np.ascontiguousarray(goal, dtype=np.float64), *self.obs_args, self.mean, self.inv_std,
+                  self.clip_obs, self.weights, self.biases, self.acts, self.step_limits, s.adaptive,
+                  float(s.distance), float(s.min_scale))
+        if self.active.all():
+            return d
+        out = np.zeros(self.n_joints)
+        out[self.active] = d
+        return out

@@ -1,6 +1,7 @@
 """`policy_node`: Cartesian targets -> joint commands through a trained policy, in closed loop with the robot.
 
-Subscribes `target` (PointStamped, frame ctr_base), `joint_states`, `tip_pose`; publishes
+Subscribes `target` (PointStamped, frame ctr_base; `rcm` on a robot with an RCM base), `joint_states`,
+`tip_pose`; publishes
 `joint_commands` (always feasible) and `/diagnostics` (state: idle, tracking, reached, unreachable,
 stale input; current error; latency and inference time). Service `stop` (std_srvs/Trigger).
 Targets with NaN/inf or another frame are rejected; targets outside the reachable workspace are
@@ -47,7 +48,8 @@ class PolicyNode(Node):
         robot = robot_parameter(self)
         p = {"robot": robot.name, "model": model_parameter(self, MODELS)}
         p["policy"] = declare(self, "policy", "shipped",
-                              description="'shipped', a training output folder, or 'dls' (model-based, no learning)")
+                              description="'shipped' (the robot's shipped policy), a training output folder, or 'dls' "
+                                          "(model-based, no learning)")
         p["mode"] = declare(self, "mode", "closed_loop", choices=MODES, description="how targets become commands")
         p["rate"] = declare(self, "rate", 100.0, positive=True, maximum=1000.0, description="command rate (Hz)")
         p["tolerance"] = declare(self, "tolerance", 0.001, positive=True, maximum=0.1,
@@ -65,11 +67,8 @@ class PolicyNode(Node):
                         "snap or lies within stability_margin of a snap")
         p["stability_margin"] = declare(self, "stability_margin", 0.1, minimum=0.0, maximum=100.0,
                                         description="least Cosserat stability measure of a command (1: straight tubes)")
-        p["frame_id"] = declare(self, "frame_id", "ctr_base", description="frame targets must be given in")
-        if not p["frame_id"]:
-            raise ParameterError("frame_id", p["frame_id"], "must be a non-empty frame name")
         try:
-            controller = make_tracker_controller(p["policy"], p["mode"])
+            controller = make_tracker_controller(p["policy"], p["mode"], robot.name)
             self.tracker = Tracker(controller, p["mode"], robot=robot, model=p["model"], period=1.0 / float(p["rate"]))
         except (PolicyLoadError, OSError, ValueError, KeyError, TypeError) as exc:
             raise ParameterError("policy", p["policy"], f"cannot load it: {exc}") from None
@@ -77,10 +76,12 @@ class PolicyNode(Node):
         if self.robot.joint_names != robot.joint_names:  # its commands would be dropped by the robot
             raise ParameterError("robot", p["robot"], f"the policy drives '{self.robot.name}' with joints "
                                  f"{self.robot.joint_names}, not this robot's {robot.joint_names}")
-        if self.robot.has_base:
-            raise ParameterError("robot", p["robot"], "robots on an RCM base (joints "
-                                 f"{self.robot.joint_names[:self.robot.n_base_joints]}) are not supported by "
-                                 "policy_node yet: its controllers act on [beta, alpha] only")
+        # targets and tips live where the robot reports its tip: ctr_base, or the remote centre `rcm` on a base
+        p["frame_id"] = declare(self, "frame_id", self.robot.tip_parent_frame,
+                                description="frame targets must be given in (default: the robot's tip frame, "
+                                            "ctr_base, or rcm on an RCM base)")
+        if not p["frame_id"]:
+            raise ParameterError("frame_id", p["frame_id"], "must be a non-empty frame name")
         if self.robot.digest != robot.digest:
             self.get_logger().warning(f"policy was trained on '{self.robot.name}', parameter robot={p['robot']!r}: "
                                       f"the policy's robot is used")

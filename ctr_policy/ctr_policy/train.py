@@ -130,11 +130,37 @@ def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, An
                 self.succ.clear()
             return True
 
+    class WallBudgetCallback(BaseCallback):
+        """Ends training once `max_wall_s` seconds of wall time have passed (the step budget stays the cap)."""
+
+        def __init__(self, budget: float) -> None:
+            super().__init__()
+            self.budget = budget
+            self.t0 = time.perf_counter()
+            self.stopped_at: int | None = None
+
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            if time.perf_counter() - self.t0 < self.budget:
+                return True
+            self.stopped_at = int(self.num_timesteps)
+            print(f"[budget] max_wall_s={self.budget:g} s reached at t={self.stopped_at}: training ends here",
+                  flush=True)
+            return False
+
     n_envs = int(cfg["n_envs"])
     ckpt = CheckpointCallback(save_freq=max(int(cfg.get("checkpoint_freq", 1_000_000)) // n_envs, 1),
                               save_path=str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
     ev = EvalCallback()
-    return CallbackList([ckpt, TrainInfoCallback(), ev]), ev
+    cbs = [ckpt, TrainInfoCallback(), ev]
+    if cfg.get("max_wall_s") is not None:
+        budget = float(cfg["max_wall_s"])
+        if not budget > 0:
+            raise ValueError(f"max_wall_s must be a positive number of seconds, got {cfg['max_wall_s']!r}")
+        cbs.append(WallBudgetCallback(budget))
+    return CallbackList(cbs), ev
 
 
 def linear_decay_noise(n_actions: int, sigma_max: float, sigma_min: float, decay_steps: int,
@@ -309,7 +335,8 @@ def train(cfg: dict[str, Any], resume: Path | None = None) -> Path:
     save_outputs(model, venv, cfg, out)
     final = ev.evaluate()
     summary = {"evaluations": ev.history, "final": final, "train_wall_s": wall,
-               "env_steps_per_s": int(cfg["total_timesteps"]) / wall}
+               "trained_timesteps": int(model.num_timesteps),
+               "env_steps_per_s": int(model.num_timesteps) / wall}
     (out / "metrics.json").write_text(json.dumps(summary, indent=2))
     print(f"saved {out} ({wall:.0f} s, {summary['env_steps_per_s']:.0f} env steps/s)")
     return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from ctr_description import Robot
 from ctr_description.node_params import ParameterError, declare
 from ctr_description.node_runtime import run_node
 from ctr_description.ros_common import OK, WARN
@@ -12,9 +13,9 @@ from .paths import Path3D, PathError, load_waypoints, thesis_presets
 from .target_output import TargetOutput
 
 
-def make_path(spec: str, speed: float, loop: bool, units: str = "m") -> Path3D:
-    """A preset name ('line', 'circle') or a waypoint file path -> Path3D."""
-    presets = thesis_presets()
+def make_path(spec: str, speed: float, loop: bool, units: str = "m", robot: Robot | None = None) -> Path3D:
+    """A preset name ('line', 'circle'; placed for `robot`, see thesis_presets) or a waypoint file -> Path3D."""
+    presets = thesis_presets(robot)
     if spec in presets:
         pre = presets[spec]
         return Path3D(pre.points, speed if speed > 0 else pre.speed, loop, spec)
@@ -36,7 +37,7 @@ class PathNode(Node):
             "units": declare(self, "units", "m", choices=("m", "mm"), description="units of a waypoint file"),
         }
         try:
-            self.path = make_path(p["path"], p["speed"], p["loop"], p["units"])
+            self.path = make_path(p["path"], p["speed"], p["loop"], p["units"], self.out.robot)
         except PathError as exc:
             raise ParameterError("path", p["path"], str(exc)) from None
         outside = ~self.out.workspace.contains(self.path.points)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from ctr_description import Robot
 from ctr_description.loader import parse_yaml
 
 
@@ -147,9 +148,18 @@ def load_waypoints(path: str | Path, speed: float, loop: bool = False, units: st
 THESIS_SPEED = 0.005  # m/s
 
 
-def thesis_presets() -> dict[str, Path3D]:
-    """Line and circle presets inside the rig_3tube constant-curvature workspace."""
-    return {
+def thesis_presets(robot: Robot | None = None) -> dict[str, Path3D]:
+    """Line and circle presets inside the rig_3tube constant-curvature workspace (frame ctr_base).
+
+    On a robot with an RCM base they are the same curves about the tubes' port at the base's home
+    pose, given in frame `rcm` (where such a robot's targets live)."""
+    presets = {
         "line": line([-0.020, -0.015, 0.055], [0.025, 0.020, 0.070], THESIS_SPEED, name="line"),
         "circle": circle([0.010, 0.005, 0.060], 0.015, THESIS_SPEED, name="circle"),
     }
+    if robot is None or not robot.has_base:
+        return presets
+    from ctr_sim.kinematics.rcm_base import shaft_transform
+
+    rot, origin = shaft_transform(robot.home_configuration[:robot.n_base_joints])
+    return {k: replace(p, points=p.points @ rot.T + origin) for k, p in presets.items()}

@@ -12,7 +12,6 @@ from ctr_description.ros_common import OK, WARN, diagnostic_array, status
 from ctr_sim.kinematics import MODELS
 from ctr_sim.workspace import Workspace
 
-FRAME = "ctr_base"
 
 
 class TargetOutput:
@@ -56,7 +55,7 @@ class TargetOutput:
     def publish(self, p: np.ndarray) -> None:
         msg = PointStamped()
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        msg.header.frame_id = FRAME
+        msg.header.frame_id = self.robot.tip_parent_frame  # ctr_base, or rcm on a robot with an RCM base
         msg.point.x, msg.point.y, msg.point.z = (float(v) for v in p)
         self.pub.publish(msg)
 

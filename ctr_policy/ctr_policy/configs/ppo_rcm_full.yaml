@@ -7,7 +7,8 @@
 # tolerance curriculum 20 -> 0.5 mm, is ppo.yaml's.
 algo: ppo
 seed: 0
-total_timesteps: 8_000_000
+total_timesteps: 20_000_000   # the cap; max_wall_s ends it first on this machine
+max_wall_s: 1680              # 28 min of wall time (issue 14: trained in <= 30 min), evaluations included
 n_envs: 64
 torch_threads: 1
 output_dir: runs/ppo_rcm_full
