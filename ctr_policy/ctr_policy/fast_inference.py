@@ -17,9 +17,8 @@ import numba as nb
 import numpy as np
 
 from ctr_sim.envs.actions import scale_row
-from ctr_sim.envs.observation import observe_row
-
 from ctr_sim.envs.core import ReachConfig
+from ctr_sim.envs.observation import observe_row
 
 from .control_state import ControlLimits
 from .controllers import NumpyActor, PolicyController

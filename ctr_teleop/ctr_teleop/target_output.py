@@ -13,7 +13,6 @@ from ctr_sim.kinematics import MODELS
 from ctr_sim.workspace import Workspace
 
 
-
 class TargetOutput:
     """Declares robot/model/clamp parameters on `node`, clamps targets to the workspace, publishes them."""
 
