@@ -3,7 +3,7 @@
 Runs the real nodes over DDS (simulated robot, policy node with the shipped policy, path node) on
 the thesis circle and line, exactly as `make demo` does, and prints the figures against the bars:
 mean tracking error <= 0.5 mm on both paths, latency p99 <= 20 ms, inference <= 0.2 ms per step.
-Run: .venv/bin/python bench/teleop_loop.py [--policy PATH] [--mode closed_loop|hybrid]
+Run: .venv/bin/python bench/teleop_loop.py [--policy PATH] [--mode closed_loop|hybrid] [--robot rcm_3tube]
 """
 
 from __future__ import annotations
@@ -18,16 +18,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--policy", default="shipped")
     ap.add_argument("--mode", default="closed_loop")
+    ap.add_argument("--robot", default="rig_3tube", help="rcm_3tube: the rig's tubes on an RCM base (issue 14)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_teleop"))
     args = ap.parse_args()
-    s = run(args.policy, args.mode, ("circle", "line"), out=args.out, quiet=True)
+    s = run(args.policy, args.mode, ("circle", "line"), out=args.out, quiet=True, robot=args.robot)
     rows = [
         ("circle mean tracking error (mm)", s["circle"]["mean_error_mm"], 0.5),
         ("line mean tracking error (mm)", s["line"]["mean_error_mm"], 0.5),
         ("target-to-command latency p99 (ms)", s["latency_p99_ms"], 20.0),
         ("policy inference mean (ms/step)", s["inference_mean_ms"], 0.2),
     ]
-    print(f"bench/teleop_loop.py — policy {args.policy}, mode {args.mode}")
+    print(f"bench/teleop_loop.py — robot {args.robot}, policy {args.policy}, mode {args.mode}")
     for name, value, bar in rows:
         print(f"  {name:<38} {value:8.3f}   bar <= {bar:g}   {'ok' if value <= bar else 'MISSED'}")
     print(f"  circle max error {s['circle']['max_error_mm']:.3f} mm, line max {s['line']['max_error_mm']:.3f} mm; "

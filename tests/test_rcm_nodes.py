@@ -114,17 +114,55 @@ def test_bridge_refuses_a_robot_with_joints_it_has_no_axis_for(ros):
                                                              Parameter("dry_run", value=True)])
 
 
-def test_policy_node_refuses_a_base_robot_by_name(ros):
+def test_policy_node_drives_a_base_robot_to_a_target_in_rcm(ros):
+    """policy_node on rcm_3tube (model-based dls, guard on): targets in frame rcm, the base and tubes move."""
+    from geometry_msgs.msg import PointStamped
+
     from ctr_policy.policy_node import PolicyNode
 
-    with pytest.raises(ParameterError, match=r"parameter robot='rcm_3tube': .*not supported by policy_node yet"):
-        PolicyNode(context=ros.context, parameter_overrides=[Parameter("robot", value="rcm_3tube"),
-                                                             Parameter("policy", value="dls")])
-    from ctr_policy.controllers import SHIPPED_POLICY
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter("robot", value="rcm_3tube")]))
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+        Parameter("robot", value="rcm_3tube"), Parameter("policy", value="dls")]))
+    assert pol.p["frame_id"] == "rcm"
+    probe = Probe(ros, NAMES, "rcm_policy_probe")
+    pub = probe.node.create_publisher(PointStamped, "target", 10)
+    assert ros.wait_for(lambda: len(probe.tips) > 3 and pub.get_subscription_count() >= 1)
+    goal_q = C.project(R3, R3.home_configuration + np.array([0.08, -0.06, 0.3, 0.006, -0.004, -0.002, 0.0,
+                                                             0.3, -0.2, 0.1]))
+    goal = make_model("constant_curvature", R3).tip_position(goal_q)
+    start = sim.q.copy()
 
-    if SHIPPED_POLICY.is_dir():  # a policy trained on the rig would command joints this robot lacks
-        with pytest.raises(ParameterError, match=r"the policy drives 'rig_3tube' with joints \['tube1_translation'"):
-            PolicyNode(context=ros.context, parameter_overrides=[Parameter("robot", value="rcm_3tube")])
+    def send(frame: str) -> None:
+        msg = PointStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        msg.point.x, msg.point.y, msg.point.z = (float(v) for v in goal)
+        pub.publish(msg)
+
+    send("ctr_base")  # the port moves with the base: its frame is not where a base robot's targets live
+    assert ros.wait_for(lambda: "frame 'ctr_base' is not 'rcm'" in probe.diag_text(), timeout=5)
+    send("rcm")
+
+    def err() -> float:
+        p = probe.tips[-1].pose.position
+        return float(np.linalg.norm(np.array([p.x, p.y, p.z]) - goal))
+
+    assert err() > 5e-3
+    assert ros.wait_for(lambda: err() < 1e-3, timeout=20), f"error {err() * 1e3:.2f} mm"
+    assert np.abs(sim.q[:4] - start[:4]).max() > 0.01  # the base moved, not only the tubes
+    assert C.is_feasible(R3, sim.q)
+
+
+def test_policy_node_refuses_a_policy_for_another_robot(ros):
+    from ctr_policy.controllers import SHIPPED_POLICY
+    from ctr_policy.policy_node import PolicyNode
+
+    if not SHIPPED_POLICY.is_dir():
+        pytest.skip("no shipped rig policy")
+    # a policy trained on the rig would command joints this robot lacks
+    with pytest.raises(ParameterError, match=r"the policy drives 'rig_3tube' with joints \['tube1_translation'"):
+        PolicyNode(context=ros.context, parameter_overrides=[Parameter("robot", value="rcm_3tube"),
+                                                             Parameter("policy", value=str(SHIPPED_POLICY))])
 
 
 def test_recorder_keeps_a_base_robot_session_by_name(ros, tmp_path):

@@ -47,7 +47,7 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
 
     t0 = time.monotonic()
     msg = PointStamped()
-    msg.header.frame_id = "ctr_base"
+    msg.header.frame_id = pol.p["frame_id"]
     msg.point.x, msg.point.y, msg.point.z = (float(v) for v in point)
     last = 0.0
     while time.monotonic() - t0 < timeout:
@@ -66,11 +66,12 @@ SHIPPED_FOR_MODEL = {"constant_curvature": "shipped", "cosserat": "rig_3tube_ppo
 
 def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ...] = ("circle", "line"),
         speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False,
-        model: str = "constant_curvature") -> dict:
+        model: str = "constant_curvature", robot: str = "rig_3tube") -> dict:
     """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG).
 
     model: the simulated plant's kinematic model (and the controllers'); 'shipped' then means the
-    policy trained on it (the Cosserat one for 'cosserat')."""
+    policy trained on it (the Cosserat one for 'cosserat'). robot: a description name or file; on a
+    robot with an RCM base the paths are the thesis' about its port at home, in frame rcm."""
     from ctr_description.node_runtime import require_loopback, use_loopback
 
     use_loopback()  # a demo: DDS on this host only, unless the environment says otherwise
@@ -92,13 +93,13 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
     ex = SingleThreadedExecutor(context=ctx)
     from .train import POLICY_DIR
 
-    if policy == "shipped" and SHIPPED_FOR_MODEL.get(model, "shipped") != "shipped":
+    if policy == "shipped" and SHIPPED_FOR_MODEL.get(model, "shipped") != "shipped" and robot == "rig_3tube":
         policy = str(POLICY_DIR / SHIPPED_FOR_MODEL[model])
-    sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model)])
+    sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot)])
     # the snapping guard protects tubes that snap: on this simulated plant only if it runs the Cosserat model
     pol = PolicyNode(context=ctx, parameter_overrides=[
         Parameter("policy", value=policy), Parameter("mode", value=mode), Parameter("model", value=model),
-        Parameter("stability_guard", value=sim.model.name == "cosserat")])
+        Parameter("stability_guard", value=sim.model.name == "cosserat"), Parameter("robot", value=robot)])
     mon = rclpy.create_node("ctr_demo_monitor", context=ctx)
     state: dict = {"tip": None, "target": None, "commands": 0}
     mon.create_subscription(PoseStamped, "tip_pose", lambda m: state.__setitem__(
@@ -110,15 +111,15 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
     for n in (sim, pol, mon):
         ex.add_node(n)
     results: dict = {}
-    summary: dict = {"policy": policy, "mode": mode, "model": model, "speed_mm_s": speed * 1e3}
+    summary: dict = {"policy": policy, "mode": mode, "model": model, "robot": robot, "speed_mm_s": speed * 1e3}
     try:
         start_pub = mon.create_publisher(PointStamped, "target", 10)
         for name in paths:
-            path = make_path(name, speed, False)
+            path = make_path(name, speed, False, robot=pol.robot)
             t_reach = _reach_start(ex, mon, start_pub, pol, path.at(0.0), timeout=30.0)
             path_node = PathNode(context=ctx, parameter_overrides=[
                 Parameter("path", value=name), Parameter("speed", value=speed),
-                Parameter("start_delay", value=settle)])
+                Parameter("start_delay", value=settle), Parameter("robot", value=robot)])
             ex.add_node(path_node)
             say(f"ctr-demo: {name}: {path.length * 1e3:.1f} mm at {speed * 1e3:g} mm/s "
                 f"(start reached in {t_reach:.1f} s)")
@@ -174,9 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="constant_curvature", choices=sorted(SHIPPED_FOR_MODEL),
                     help="the simulated plant's model; 'cosserat': the rig's exact mechanics, its shipped policy "
                          "and the snapping guard (path tracking there is not yet good: see docs/plant_and_model.md)")
+    ap.add_argument("--robot", default="rig_3tube",
+                    help="robot description (name or file); rcm_3tube: the rig's tubes on an RCM base")
     args = ap.parse_args(argv)
     t0 = time.monotonic()
-    run(args.policy, args.mode, tuple(args.paths.split(",")), args.speed, out=args.out, model=args.model)
+    run(args.policy, args.mode, tuple(args.paths.split(",")), args.speed, out=args.out, model=args.model,
+        robot=args.robot)
     print(f"ctr-demo: done in {time.monotonic() - t0:.1f} s")
     return 0
 
