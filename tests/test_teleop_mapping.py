@@ -107,6 +107,23 @@ def test_thesis_presets_are_reachable():
         assert ws.contains(p.at(np.linspace(0, p.duration, 5000))).all()
 
 
+def test_thesis_presets_on_a_base_robot_sit_about_its_port_in_rcm():
+    """On rcm_3tube the presets are the rig's curves about the tubes' port at the base's home (20 mm
+    of insertion, upright), given in frame rcm, and lie in that robot's workspace."""
+    from ctr_description import load_robot
+    from ctr_sim.workspace import Workspace
+
+    robot = load_robot("rcm_3tube")
+    rig, on_base = thesis_presets(), thesis_presets(robot)
+    assert robot.home_configuration[3] == pytest.approx(0.020)
+    for k, p in on_base.items():
+        np.testing.assert_allclose(p.points, rig[k].points + [0.0, 0.0, 0.020], atol=1e-12)
+        assert p.speed == rig[k].speed and p.name == k
+    ws = Workspace.for_robot(robot)
+    for p in on_base.values():
+        assert ws.contains(p.at(np.linspace(0, p.duration, 2000))).all()
+
+
 def test_waypoint_files(tmp_path):
     f = tmp_path / "w.csv"
     f.write_text("x,y,z\n0,0,50\n10,0,50\n10,10,60\n")
