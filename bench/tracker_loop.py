@@ -3,12 +3,17 @@
 Real nodes over DDS in one process: sim_node as the plant (tubes perturbed ±20 %, its tip
 remapped to /true_tip_pose), the Aurora emulator on a pseudo-terminal following that true tip
 (40 Hz, σ = 0.25 mm per axis, an arbitrary field-generator placement), tracker_node reading it
-through ndicapi and publishing the registered /tip_pose, and policy_node closing the loop on it.
+through ndicapi and publishing the registered /tip_pose, and policy_node closing the loop on it
+(its `tip_input`: what the controller is given as the tip, ctr_policy.tip_estimator).
 Targeting: targets the plant can reach (its forward kinematics of random feasible poses), each
-given --settle s; the true tip's error is its mean over the last 0.25 s. Paths: the thesis circle
-and line (path_node, 5 mm/s); the error at each new target is |true tip - target|.
+given --settle s (the joints move at most 10 mm/s, 180 deg/s: the exact tip needs up to ~7 s for
+these targets); the true tip's error is its mean over the last 0.25 s. Paths: the thesis circle
+and line (path_node, 5 mm/s) after --settle s at the start; the error at each new target is
+|true tip - target|.
 Bars: targeting >= 99 % < 1 mm, path tracking mean <= 0.5 mm.
-Run: .venv/bin/python bench/tracker_loop.py [--targets 40] [--settle 3] [--policy shipped --mode hybrid]
+The stability guard follows the plant (as in ctr-demo): off on this constant-curvature plant, which
+cannot snap; `--stability-guard true` checks every command on the nominal Cosserat model anyway.
+Run: .venv/bin/python bench/tracker_loop.py [--targets 40] [--settle 8] [--tip-input model_offset|measured|latest]
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ def main() -> int:
     """Print the targeting and path figures against the bars."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", type=int, default=40)
-    ap.add_argument("--settle", type=float, default=3.0, help="seconds per target")
+    ap.add_argument("--settle", type=float, default=8.0, help="seconds per target (and to reach a path's start)")
     ap.add_argument("--policy", default="shipped")
     ap.add_argument("--mode", default="hybrid")
     ap.add_argument("--perturb", type=float, default=0.2)
@@ -32,14 +37,21 @@ def main() -> int:
     ap.add_argument("--noise-mm", type=float, default=0.25)
     ap.add_argument("--paths", default="circle,line")
     ap.add_argument("--speed", type=float, default=0.005, help="path speed (m/s)")
-    ap.add_argument("--stability-guard", choices=("true", "false"), default="true",
-                    help="policy_node's guard against Cosserat snaps (it holds steps the nominal Cosserat model "
-                         "predicts would snap, also on a constant-curvature plant that cannot)")
+    ap.add_argument("--stability-guard", choices=("auto", "true", "false"), default="auto",
+                    help="policy_node's guard against Cosserat snaps; auto: on for a plant that can snap (Cosserat), "
+                         "so off here (true: it holds steps the nominal Cosserat model predicts would snap, also on "
+                         "this constant-curvature plant that cannot)")
+    ap.add_argument("--tip-input", choices=("model_offset", "measured", "latest"), default="model_offset",
+                    help="policy_node's tip_input (default: its own default, model_offset)")
+    ap.add_argument("--tip-time-constant", type=float, default=0.2, help="policy_node's tip_time_constant (s)")
+    ap.add_argument("--verbose", action="store_true", help="one line per target")
     ap.add_argument("--tracker-rate", type=float, default=40.0, help="Aurora frames (and tracker polls) per second")
     ap.add_argument("--policy-rate", type=float, default=100.0, help="policy_node's command rate (Hz)")
     ap.add_argument("--tip", choices=("tracker", "sim"), default="tracker",
                     help="tip_pose from the emulated tracker, or (baseline) the simulator's exact tip")
     args = ap.parse_args()
+    plant_model = "constant_curvature"  # sim_node's default model
+    guard = plant_model == "cosserat" if args.stability_guard == "auto" else args.stability_guard == "true"
 
     from ctr_description.node_runtime import require_loopback, use_loopback
 
@@ -74,7 +86,8 @@ def main() -> int:
     true_topic = "true_tip_pose" if tracked else "tip_pose"
     nodes = [
         SimNode(context=ctx, cli_args=["--ros-args", "-r", f"tip_pose:={true_topic}"], parameter_overrides=[
-            Parameter("perturb", value=args.perturb), Parameter("perturb_seed", value=args.perturb_seed)]),
+            Parameter("model", value=plant_model), Parameter("perturb", value=args.perturb),
+            Parameter("perturb_seed", value=args.perturb_seed)]),
         *([TrackerNode(context=ctx, parameter_overrides=[Parameter("port", value=f"{tmp.name}/aurora"),
                                                          Parameter("rate", value=args.tracker_rate),
                                                          Parameter("registration_file", value=reg)])]
@@ -82,8 +95,10 @@ def main() -> int:
         PolicyNode(context=ctx, parameter_overrides=[Parameter("policy", value=args.policy),
                                                      Parameter("mode", value=args.mode),
                                                      Parameter("rate", value=args.policy_rate),
-                                                     Parameter("stability_guard",
-                                                               value=args.stability_guard == "true")]),
+                                                     Parameter("stability_guard", value=guard),
+                                                     Parameter("tip_input", value=args.tip_input),
+                                                     Parameter("tip_time_constant",
+                                                               value=args.tip_time_constant)]),
     ]
     mon = rclpy.create_node("tracker_loop_monitor", context=ctx)
     nodes.append(mon)
@@ -132,30 +147,41 @@ def main() -> int:
         if st["tracked"] is None:
             raise SystemExit("no tracked tip_pose from tracker_node")
         targets = plant_targets(RigOptions(perturb=args.perturb, perturb_seed=args.perturb_seed), args.targets, 7)
-        final = []
-        for tgt in targets:
+        policy = nodes[-2]
+        final, held = [], 0
+        for k, tgt in enumerate(targets):
+            limited = policy.limited_commands
             send(tgt)
             t0 = time.monotonic()
             spin(args.settle)
             window = [p for t, p in st["history"] if t > t0 + args.settle - 0.25]
             final.append(float(np.mean([np.linalg.norm(p - tgt) for p in window])))
+            first = next((t - t0 for t, p in st["history"] if t > t0 and np.linalg.norm(p - tgt) < 1e-3), None)
+            guarded = policy.limited_commands - limited
+            held += bool(guarded) and final[-1] >= 1e-3
+            if args.verbose:
+                print(f"  target {k}: {final[-1] * 1e3:.3f} mm, first < 1 mm after "
+                      f"{'never' if first is None else f'{first:.2f} s'}, {guarded} commands cut by the guard",
+                      flush=True)
             del st["history"][:-50]
         err = np.array(final) * 1e3
         source = (f"tracker {args.tracker_rate:g} Hz σ {args.noise_mm:g} mm/axis" if tracked
                   else "baseline: the simulator's exact tip")
         print(f"bench/tracker_loop.py — policy {args.policy}, mode {args.mode} at {args.policy_rate:g} Hz, "
-              f"stability guard {args.stability_guard}; plant ±{args.perturb:g} (seed {args.perturb_seed}); "
+              f"tip_input {args.tip_input} (time constant {args.tip_time_constant:g} s), stability guard "
+              f"{'on' if guard else 'off'}; plant {plant_model} ±{args.perturb:g} (seed {args.perturb_seed}); "
               f"{source}; true-tip errors")
         print(f"  targeting: {np.mean(err < 1.0) * 100:.1f} % < 1 mm (bar >= 99 %), median {np.median(err):.3f} mm, "
               f"p95 {np.percentile(err, 95):.3f} mm, max {err.max():.3f} mm over {len(err)} targets, "
-              f"{args.settle:g} s each")
+              f"{args.settle:g} s each" + (f"; the guard cut commands on {held} of the missed" if guard else ""))
         print("  policy states reported:", "; ".join(f"{k} ({v})" for k, v in states.items()))
         for name in [s for s in args.paths.split(",") if s]:
             path_node = PathNode(context=ctx, parameter_overrides=[
                 Parameter("path", value=name), Parameter("speed", value=args.speed),
                 Parameter("start_delay", value=0.5)])
             send(path_node.path.at(0.0))
-            spin(3.0)  # reach the start
+            spin(args.settle)  # reach the start
+            path_node.t0 = path_node.get_clock().now()  # the path starts (after its delay) now, not at creation
             ex.add_node(path_node)
             true_err, tracked_err, last = [], [], None
             end = time.monotonic() + 0.5 + path_node.path.duration + 30.0

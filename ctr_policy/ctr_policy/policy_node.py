@@ -10,6 +10,11 @@ operator is told which. Stale joint_states or tip_pose stop the commanding until
 Every command passes the stability guard (`stability_guard`, `stability_margin`): a step that would
 snap the tubes or come within the margin of a snap on the Cosserat model is shortened or held, and
 `/diagnostics` says so (keys stability, guard_limited).
+What the controller is given as the tip (`tip_input`, ctr_policy.tip_estimator): the model's tip at the
+newest joints plus a low-pass-filtered offset to the measured tip (`model_offset`, the default: a
+tracker's slower, older, noisier tip neither makes the loop act twice on one error nor chases its
+noise), each tip sample once with the joints at its stamp (`measured`), or the newest of both every
+tick (`latest`: only right for a tip as fresh as the joints).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from ctr_sim.workspace import Workspace
 
 from .closed_loop import MODES, Tracker, make_tracker_controller
 from .controllers import PolicyLoadError
+from .tip_estimator import TIP_INPUTS, TipInput
 
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
 
@@ -85,6 +91,19 @@ class PolicyNode(Node):
         if self.robot.digest != robot.digest:
             self.get_logger().warning(f"policy was trained on '{self.robot.name}', parameter robot={p['robot']!r}: "
                                       f"the policy's robot is used")
+        p["tip_input"] = declare(
+            self, "tip_input", "model_offset", choices=TIP_INPUTS,
+            description="the tip the controller acts on: model_offset (the model's tip at the newest joints plus the "
+                        "low-pass-filtered offset to tip_pose), measured (each tip_pose once, with the joints at its "
+                        "stamp; no command in between), latest (newest joints and tip every tick)")
+        p["tip_time_constant"] = declare(
+            self, "tip_time_constant", 0.2, minimum=0.0, maximum=60.0,
+            description="model_offset: time constant of the offset's low-pass (s; 0: the newest sample's offset)")
+        p["tip_delay"] = declare(self, "tip_delay", 0.0, minimum=0.0, maximum=1.0,
+                                 description="how much older a tip_pose sample is than its header.stamp (s): "
+                                             "its joints are looked up at stamp - tip_delay")
+        self.tip_input = TipInput(p["tip_input"], self.tracker.model.tip_position, float(p["tip_time_constant"]),
+                                  float(p["tip_delay"]), horizon=max(1.0, 2.0 * float(p["stale_timeout"])))
         self.workspace = Workspace.for_robot(self.robot, p["model"])
         self.guard = StabilityGuard(self.robot, float(p["stability_margin"]), enabled=bool(p["stability_guard"]))
         self.p = p
@@ -99,6 +118,7 @@ class PolicyNode(Node):
         self.steps_on_target = 0
         self.count_anchor: np.ndarray | None = None
         self.last_command: np.ndarray | None = None
+        self.acted_target: np.ndarray | None = None  # the target of the last controller step
         self.latencies: deque[float] = deque(maxlen=5000)
         self.compute: deque[float] = deque(maxlen=5000)
         self.notes: deque[tuple[int, str]] = deque(maxlen=1)
@@ -117,12 +137,20 @@ class PolicyNode(Node):
                                f"on '{self.robot.name}' at {p['rate']:g} Hz")
 
     # --- inputs -------------------------------------------------------------------------------
+    def stamp_s(self, stamp) -> float:
+        """A header stamp in seconds of this node's clock; an unset (zero) stamp is the time of receipt."""
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            return self.get_clock().now().nanoseconds * 1e-9
+        return stamp.sec + stamp.nanosec * 1e-9
+
     def on_joints(self, msg: JointState) -> None:
         try:
             self.q = q_from_named(self.robot, msg.name, msg.position)
             self.q_time = time.monotonic()
         except JointInputError as exc:
             self.report(ERROR, f"joint_states dropped: {exc}")
+            return
+        self.tip_input.joints(self.stamp_s(msg.header.stamp), self.q)
 
     def on_tip(self, msg: PoseStamped) -> None:
         tip = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
@@ -131,6 +159,7 @@ class PolicyNode(Node):
             return
         self.tip = tip
         self.tip_time = time.monotonic()
+        self.tip_input.measure(self.stamp_s(msg.header.stamp), tip)
 
     def on_target(self, msg: PointStamped) -> None:
         p = np.array([msg.point.x, msg.point.y, msg.point.z])
@@ -196,7 +225,13 @@ class PolicyNode(Node):
             return
         if self.state == STALE_INPUT:
             self.report(OK, "inputs fresh again: tracking resumed")
-        err = float(np.linalg.norm(self.target - self.tip))
+        inp = self.tip_input.control_input()
+        if inp is None:  # the first tip sample came before any joint reading: wait for the next one
+            return
+        if not inp.fresh and self.acted_target is not None and np.array_equal(self.acted_target, self.target):
+            return  # `measured`: this tip sample was acted on already, for this very target
+        self.acted_target = self.target.copy()
+        err = float(np.linalg.norm(self.target - inp.tip))
         self.error = err
         if self.count_anchor is None or err <= self.p["tolerance"] or (
                 np.linalg.norm(self.target - self.count_anchor) > self.p["tolerance"]):
@@ -215,7 +250,7 @@ class PolicyNode(Node):
         if self.p["mode"] == "model_ik" and self.answered and self.last_command is not None:
             self.publish_command(self.last_command)
             return
-        res = self.tracker.step(self.q, self.tip, self.target)
+        res = self.tracker.step(inp.q, inp.tip, self.target)
         t0 = time.perf_counter()
         guarded = self.guard.check(self.q, res.command)
         self.compute.append(res.compute_s + time.perf_counter() - t0)
@@ -265,6 +300,7 @@ class PolicyNode(Node):
                     f"{self.state}" + (f"; {note}" if note else ""), hardware_id=self.robot.name,
                     state=self.state, error_mm=round(self.error * 1e3, 4), mode=self.p["mode"],
                     stability=round(self.guard.stability, 4), guard_limited=self.limited_commands,
+                    tip_input=self.p["tip_input"], **self.tip_input.diagnostics(),
                     **{k: round(v, 4) for k, v in self.stats().items()})
         self.notes.clear()
         self.diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), [st]))
