@@ -1,0 +1,84 @@
+"""Over DDS, the loop on a tracked tip: a ±20 % plant, the Aurora emulator at 40 Hz with σ = 0.25 mm per axis on a
+pty, tracker_node through ndicapi, policy_node. With the newest tip and joints every tick (tip_input=latest, the
+behaviour before ctr_policy.tip_estimator) the true tip circles the target by millimetres; with the default
+model_offset it settles on it."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from ctr_description import constraints, load_robot
+from ctr_sim.kinematics import ConstantCurvature
+from ctr_sim.plant import perturbed_robot
+
+ndicapy = pytest.importorskip("ndicapy")
+RIG = load_robot("rig_3tube")
+
+
+def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros, tmp_path):
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from rclpy.parameter import Parameter
+    from scipy.spatial.transform import Rotation
+
+    from ctr_hw_bridge import registration
+    from ctr_hw_bridge.aurora_emulator import AuroraEmulator, SensorModel
+    from ctr_hw_bridge.grbl_emulator import PtyEmulator
+    from ctr_hw_bridge.tracker_node import TrackerNode
+    from ctr_policy.policy_node import PolicyNode
+    from ctr_sim.sim_node import SimNode
+
+    rot, trans = Rotation.from_euler("xyz", [180.0, 0.0, 30.0], degrees=True), np.array([0.02, -0.01, -0.15])
+    registration.save(registration.Registration(rot.inv(), -rot.inv().apply(trans)), tmp_path / "reg.yaml")
+    em = AuroraEmulator(SensorModel(noise_mm=0.25), base_to_tracker=(rot, trans), seed=3, rate=40.0)
+    link = str(tmp_path / "aurora")
+    pty = PtyEmulator(em, link=link)
+    true_tip: list[tuple[float, np.ndarray]] = []
+    try:
+        ros.add(SimNode(context=ros.context, cli_args=["--ros-args", "-r", "tip_pose:=true_tip_pose"],
+                        parameter_overrides=[Parameter("perturb", value=0.2), Parameter("perturb_seed", value=1)]))
+        probe = ros.node("tracked_loop_probe")
+
+        def on_true(m: PoseStamped) -> None:
+            p, o = m.pose.position, m.pose.orientation
+            em.set_tip((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+            true_tip.append((time.monotonic(), np.array([p.x, p.y, p.z])))
+
+        probe.create_subscription(PoseStamped, "true_tip_pose", on_true, 50)
+        target_pub = probe.create_publisher(PointStamped, "target", 10)
+        tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
+            Parameter("port", value=link), Parameter("rate", value=40.0),
+            Parameter("registration_file", value=str(tmp_path / "reg.yaml"))]))
+        # targets the perturbed plant reaches, a few millimetres and degrees from home
+        rng = np.random.default_rng(5)
+        home = constraints.project(RIG, RIG.home_configuration)
+        qs = constraints.project(RIG, home + rng.uniform(-1, 1, (2, 6)) * [0.008, 0.004, 0.003, 0.4, 0.4, 0.4])
+        goals = ConstantCurvature(perturbed_robot(RIG, 1, 0.2)).tip_position(qs)
+
+        def settle(tip_input: str, goal: np.ndarray, seconds: float) -> float:
+            """Mean true-tip error (m) over the last second of `seconds` on goal, with a fresh policy_node."""
+            policy = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+                Parameter("policy", value="dls"), Parameter("stability_guard", value=False),
+                Parameter("tip_input", value=tip_input)]))
+            assert ros.wait_for(lambda: policy.inputs_fresh() and target_pub.get_subscription_count() >= 1, 10.0)
+            msg = PointStamped()
+            msg.header.frame_id = "ctr_base"
+            msg.point.x, msg.point.y, msg.point.z = map(float, goal)
+            target_pub.publish(msg)
+            time.sleep(seconds)
+            end = time.monotonic()
+            errors = [np.linalg.norm(p - goal) for t, p in list(true_tip) if t > end - 1.0]
+            ros.executor.remove_node(policy)  # the next one starts afresh on the same chain
+            ros._nodes.remove(policy)
+            policy.destroy_node()
+            return float(np.mean(errors))
+
+        assert ros.wait_for(lambda: tracker.monitor._last_frame is not None and len(true_tip) > 10, 15.0)
+        before = settle("latest", goals[0], 5.0)
+        after = settle("model_offset", goals[1], 5.0)
+        assert after < 0.3e-3, f"model_offset: true tip {after * 1e3:.3f} mm off (latest: {before * 1e3:.3f} mm)"
+        assert before > max(2 * after, 0.5e-3), f"latest {before * 1e3:.3f} mm, model_offset {after * 1e3:.3f} mm"
+    finally:
+        pty.close()
