@@ -170,3 +170,27 @@ def test_numerical_jacobian_on_a_base_matches_the_model() -> None:
     assert translation_mask(robot).tolist() == [False] * 3 + [True] * 4 + [False] * 3
     q = sample(robot, 5, np.random.default_rng(2))
     np.testing.assert_allclose(numerical_jacobian(model, q), model.jacobian(q), atol=1e-5)
+
+
+def test_roll_limit_feature_tells_the_two_ends_of_a_bounded_roll_apart() -> None:
+    """(cos θ, sin θ) are the same at -π and +π; with roll_limit_feature a sixth feature maps θ over its
+    limits (-1 .. 1), so a policy can see which way round the bounded roll may still turn."""
+    from ctr_description import constraints as C
+    from ctr_sim.envs.observation import ObservationSpec, Observer
+
+    robot = load_robot("rcm_1tube")
+    q = np.repeat(C.project(robot, robot.home_configuration)[None], 2, axis=0)
+    q[0, 2], q[1, 2] = -math.pi + 1e-6, math.pi - 1e-6
+    plain = Observer(ObservationSpec(goal_features="vector"), robot)
+    limit = Observer(ObservationSpec(goal_features="vector", roll_limit_feature=True), robot)
+    assert limit.size == plain.size + 1 and limit.n_base == N_BASE_FEATURES + 1
+    a, b = plain.joints(q), limit.joints(q)
+    np.testing.assert_allclose(a[0], a[1], atol=1e-5)  # the two ends look alike without it
+    np.testing.assert_allclose(b[:, N_BASE_FEATURES], [-1.0, 1.0], atol=1e-5)
+    np.testing.assert_allclose(b[:, :N_BASE_FEATURES], a[:, :N_BASE_FEATURES])
+    core = ReachCore(3, ReachConfig(robot="rcm_1tube", active_joints="base", goal_features="vector",
+                                    roll_limit_feature=True), seed=0)
+    core.reset_envs(np.arange(3))
+    assert core.observation().shape == (3, limit.size)
+    with pytest.raises(ValueError, match="roll_limit_feature must be true or false"):
+        ReachConfig(roll_limit_feature="yes").validate()

@@ -12,6 +12,7 @@ max_wall_s: 1680              # 28 min of wall time (issue 14: trained in <= 30 
 n_envs: 64
 torch_threads: 1
 output_dir: runs/ppo_rcm_full
+policy_name: rcm_3tube_ppo_full          # ctr-train --install copies the run to policies/rcm_3tube_ppo_full (policy:=shipped on its robot)
 env:
   robot: rcm_3tube
   active_joints: all

@@ -4,7 +4,11 @@
 # targets, 100 steps); the base's step limits are ReachConfig's defaults (1° tilt, 5° roll, 1 mm
 # insertion; see core.py for why); torch_threads 1 (this 2-core machine is shared). The rest, the
 # error-vector observation, the adaptive action scale within 2 mm, the depth bonus and the
-# tolerance curriculum 20 -> 0.5 mm, is ppo.yaml's.
+# tolerance curriculum 20 -> 0.5 mm, is ppo.yaml's, with two changes for the base's bounded roll:
+# roll_limit_feature (the roll also observed linearly over its limits: with (cos θ, sin θ) alone
+# 73 % of the failed targets ended with the roll pressed against ±π, 9 % of the reached ones) and
+# γ 0.98 (a goal across the roll's limit needs the long way round, up to 72 steps of 5°, whose
+# first steps take the tip away from it: γ 0.95's 20-step horizon does not see that pay).
 algo: ppo
 seed: 0
 total_timesteps: 20_000_000   # the cap; max_wall_s ends it first on this machine
@@ -12,6 +16,7 @@ max_wall_s: 1680              # 28 min of wall time (issue 14: trained in <= 30 
 n_envs: 64
 torch_threads: 1
 output_dir: runs/ppo_rcm_proximal
+policy_name: rcm_1tube_ppo_proximal          # ctr-train --install copies the run to policies/rcm_1tube_ppo_proximal (policy:=shipped on its robot)
 env:
   robot: rcm_1tube
   active_joints: base
@@ -20,6 +25,7 @@ env:
   reward: dense
   reward_scale: 1000.0
   goal_features: vector
+  roll_limit_feature: true
   joint_representation: proprioceptive
   reset_mode: resample
   action_scaling: adaptive
@@ -31,7 +37,7 @@ algo_kwargs:
   n_steps: 128
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.95
+  gamma: 0.98
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   clip_range: 0.2

@@ -57,6 +57,7 @@ class ReachConfig:
     joint_representation: str = "proprioceptive"  # or egocentric (relative to the next inner tube)
     goal_features: str = "norm"  # norm: eq. 3.5 (|e| only); vector: e, e/|e|, log|e| (not in the [Thesis])
     error_scale: float = 0.05  # m; error features are divided by this
+    roll_limit_feature: bool = False  # RCM base: also observe the roll linearly over its limits (observation.py)
     reset_mode: str = "last_pose"  # [Thesis] training: next episode starts at the last pose
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
@@ -89,7 +90,8 @@ class ReachConfig:
     @property
     def observation_spec(self) -> ObservationSpec:
         """The flat observation these options define."""
-        return ObservationSpec(self.joint_representation, self.goal_features, self.error_scale)
+        return ObservationSpec(self.joint_representation, self.goal_features, self.error_scale,
+                               roll_limit_feature=self.roll_limit_feature)
 
     def step_limits(self, n_tubes: int, n_base_joints: int = 0) -> np.ndarray:
         """Per-step limits |Δq| (n_base + 2n,): with a base max_base_tilt for ψ, φ, max_base_roll for θ
@@ -141,6 +143,8 @@ class ReachConfig:
             raise ValueError("unstable_penalty must be >= 0")
         if self.success_bonus < 0:
             raise ValueError("success_bonus must be >= 0")
+        if not isinstance(self.roll_limit_feature, bool):
+            raise ValueError(f"roll_limit_feature must be true or false, got {self.roll_limit_feature!r}")
         if not (self.stability_margin >= 0 and self.snap_jump > 0 and self.snap_penalty >= 0):
             raise ValueError("stability_margin and snap_penalty must be >= 0, snap_jump > 0")
         if (self.snap_penalty or self.guard_steps) and self.model != "cosserat":

@@ -7,8 +7,11 @@ compiled control loop (ctr_policy.fast_inference) calls inline, so both see the 
 Joint features follow [Thesis] eq. 3.5 (keys: ctr_sim.sources). A robot on an RCM base ([DDPG-IK]
 eq. 1-4: the state carries every joint) has N_BASE_FEATURES base features first: ψ and φ, and r,
 mapped linearly from their limits onto [-1, 1], and (cos θ, sin θ) for the roll, which may be
-unbounded; the tubes' features follow as without a base (the kernels see q[..., 4:]). The compiled
-one-state path (fast_inference) knows no base features.
+unbounded; with `roll_limit_feature` a sixth, θ mapped linearly from its limits (0 for an unbounded
+roll), shows where a bounded roll stops: (cos θ, sin θ) are the same at -π and +π, so a policy
+without it cannot tell which way round it may turn. The tubes' features follow as without a base
+(the kernels see q[..., 4:]); the compiled one-state path (fast_inference) prepends the same base
+features.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from ctr_description.constraints import base_bounds, translation_bounds
 
 JOINT_REPRESENTATIONS = ("proprioceptive", "egocentric")
 GOAL_FEATURES = ("norm", "vector")
-N_BASE_FEATURES = 5  # lin(ψ), lin(φ), cos θ, sin θ, lin(r)
+N_BASE_FEATURES = 5  # lin(ψ), lin(φ), cos θ, sin θ, lin(r); + lin(θ) with roll_limit_feature
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,7 @@ class ObservationSpec:
     goal_features: str = "norm"  # norm: |e| only (eq. 3.5); vector: e/s, e/|e|, log10(|e|/1 mm)/2
     error_scale: float = 0.05  # m; error features are divided by this
     goal_conditioned: bool = False  # Dict observation (observation, achieved_goal, desired_goal) for HER
+    roll_limit_feature: bool = False  # a robot on an RCM base also observes its roll linearly over its limits
 
     def __post_init__(self) -> None:
         if self.joint_representation not in JOINT_REPRESENTATIONS:
@@ -49,7 +53,12 @@ class ObservationSpec:
         """The spec of a training config's env section (defaults as ReachConfig's)."""
         return cls(env.get("joint_representation", cls.joint_representation),
                    env.get("goal_features", cls.goal_features),
-                   float(env.get("error_scale", cls.error_scale)), goal_conditioned)
+                   float(env.get("error_scale", cls.error_scale)), goal_conditioned,
+                   bool(env.get("roll_limit_feature", cls.roll_limit_feature)))
+
+    def n_base_features(self, n_base_joints: int) -> int:
+        """Base features before the tubes' (0 without a base)."""
+        return (N_BASE_FEATURES + int(self.roll_limit_feature)) if n_base_joints else 0
 
     @property
     def egocentric(self) -> bool:
@@ -149,15 +158,20 @@ def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def base_features(base: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def base_features(base: np.ndarray, lo: np.ndarray, hi: np.ndarray, roll_limit: bool = False) -> np.ndarray:
     """(N, 5) features of base joints (N, 4) = [ψ, φ, θ, r] with limits lo, hi (4,): ψ, φ and r onto
-    [-1, 1] over their limits, θ as (cos θ, sin θ) (a roll may be unbounded, and ±π are one pose)."""
+    [-1, 1] over their limits, θ as (cos θ, sin θ) (a roll may be unbounded, and ±π are one pose);
+    roll_limit: (N, 6), θ onto [-1, 1] over its limits last (0 where the roll is unbounded)."""
     base = np.atleast_2d(np.asarray(base, dtype=np.float64))
     lin = [0, 1, 3]
     span = np.maximum(hi[lin] - lo[lin], 1e-12)
     x = 2.0 * (base[:, lin] - lo[lin]) / span - 1.0
     th = base[:, 2]
-    return np.stack([x[:, 0], x[:, 1], np.cos(th), np.sin(th), x[:, 2]], axis=1)
+    cols = [x[:, 0], x[:, 1], np.cos(th), np.sin(th), x[:, 2]]
+    if roll_limit:
+        bounded = np.isfinite(lo[2]) and np.isfinite(hi[2])
+        cols.append(2.0 * (th - lo[2]) / max(hi[2] - lo[2], 1e-12) - 1.0 if bounded else np.zeros_like(th))
+    return np.stack(cols, axis=1)
 
 
 class Observer:
@@ -169,11 +183,12 @@ class Observer:
         self.n_tubes = robot.n_tubes
         self.nb = robot.n_base_joints
         self.base_lo, self.base_hi = base_bounds(robot)
-        self.size = spec.size(robot.n_tubes) + (N_BASE_FEATURES if self.nb else 0)
+        self.n_base = spec.n_base_features(self.nb)
+        self.size = spec.size(robot.n_tubes) + self.n_base
 
     def _base(self, q: np.ndarray) -> np.ndarray:
         """Base features (N, 5) of q (N, n_joints)."""
-        return base_features(q[:, :self.nb], self.base_lo, self.base_hi)
+        return base_features(q[:, :self.nb], self.base_lo, self.base_hi, self.spec.roll_limit_feature)
 
     def joints(self, q: np.ndarray) -> np.ndarray:
         """Joint features (N, 3n), float64; with a base (N, 5 + 3n), the base's first."""
@@ -187,7 +202,7 @@ class Observer:
         """Flat observations (N, d), float32, of measured joints q, measured tips and goals."""
         s, sp = self.scaling, self.spec
         q = _f64(np.atleast_2d(q))
-        k = N_BASE_FEATURES if self.nb else 0
+        k = self.n_base
         out = np.empty((q.shape[0], self.size - k), dtype=np.float32)
         _observe_batch(out, _f64(q[:, self.nb:]), _f64(np.atleast_2d(tip)), _f64(np.atleast_2d(goal)),
                        s.lengths, s.lin_lo, s.lin_span, sp.egocentric, sp.vector, float(sp.error_scale),
