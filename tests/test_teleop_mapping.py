@@ -117,7 +117,7 @@ def test_thesis_presets_on_a_base_robot_sit_about_its_port_in_rcm():
     rig, on_base = thesis_presets(), thesis_presets(robot)
     assert robot.home_configuration[3] == pytest.approx(0.020)
     for k, p in on_base.items():
-        np.testing.assert_allclose(p.points, rig[k].points + [0.0, 0.0, 0.020], atol=1e-12)
+        np.testing.assert_allclose(p.points, rig[k].points + np.array([0.0, 0.0, 0.020]), atol=1e-12)
         assert p.speed == rig[k].speed and p.name == k
     ws = Workspace.for_robot(robot)
     for p in on_base.values():
