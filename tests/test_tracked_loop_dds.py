@@ -82,3 +82,19 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
         assert before > max(2 * after, 0.5e-3), f"latest {before * 1e3:.3f} mm, model_offset {after * 1e3:.3f} mm"
     finally:
         pty.close()
+
+
+@pytest.mark.parametrize(("params", "want"), [
+    ({"tip_input": "fused"}, "parameter tip_input='fused': must be one of"),
+    ({"tip_time_constant": -0.1}, "parameter tip_time_constant=-0.1"),
+    ({"tip_delay": 2.0}, "parameter tip_delay=2.0"),
+])
+def test_policy_node_refuses_bad_tip_input_parameters(ros, params, want):
+    from rclpy.parameter import Parameter
+
+    from ctr_description.node_params import ParameterError
+    from ctr_policy.policy_node import PolicyNode
+
+    over = [Parameter("policy", value="dls")] + [Parameter(k, value=v) for k, v in params.items()]
+    with pytest.raises(ParameterError, match=want.replace("(", r"\(")):
+        PolicyNode(context=ros.context, parameter_overrides=over)
