@@ -131,3 +131,13 @@ def test_a_slow_noisy_tracked_tip_converges_with_model_offset_and_limit_cycles_w
     assert measured_exact.max() < 0.05e-3, measured_exact
     # ... and the filtered offset averages the σ = 0.25 mm noise out instead of chasing it
     assert offset.max() < 0.25e-3, offset
+
+
+def test_model_offset_reset_takes_the_newest_sample():
+    inp = TipInput("model_offset", lambda q: np.zeros(3), time_constant=1.0)
+    inp.joints(0.0, np.zeros(6))
+    inp.measure(0.0, np.array([1e-3, 0.0, 0.0]))
+    inp.measure(0.025, np.array([2e-3, 0.0, 0.0]))  # filtered: a small part of the change
+    assert inp.control_input().tip[0] < 1.1e-3
+    inp.reset()
+    assert np.allclose(inp.control_input().tip, [2e-3, 0.0, 0.0])

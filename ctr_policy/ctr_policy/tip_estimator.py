@@ -132,6 +132,7 @@ class TipInput:
         self.tip: np.ndarray | None = None  # the newest measured tip
         self.q_at_tip: np.ndarray | None = None  # the joints when it was taken
         self._new_tip = False
+        self._tip_t = 0.0
 
     def joints(self, t: float, q: np.ndarray) -> None:
         """A joint reading stamped t (s)."""
@@ -141,6 +142,7 @@ class TipInput:
     def measure(self, t: float, tip: np.ndarray) -> None:
         """A tip sample stamped t (s), paired with the joints at t - tip_delay."""
         self.tip = np.array(tip, dtype=float)
+        self._tip_t = float(t)
         q = self.history.at(t - self.tip_delay)
         self.q_at_tip = self.q if q is None else q
         if self.mode == "model_offset" and self.q_at_tip is not None:
@@ -161,17 +163,9 @@ class TipInput:
             return ControlInput(self.q.copy(), self.tip.copy(), True)
         if self.mode == "measured":
             return ControlInput(self.q_at_tip.copy(), self.tip.copy(), new)
-        if self.offset.offset is None:  # model_offset before the first paired sample
-            self.offset.update(0.0, self.tip - self.predict(self.q_at_tip))
+        if self.offset.offset is None:  # model_offset after a reset(): the newest sample sets it
+            self.offset.update(self._tip_t, self.tip - self.predict(self.q_at_tip))
         return ControlInput(self.q.copy(), self.predict(self.q) + self.offset.offset, True)
-
-    def estimate(self) -> np.ndarray | None:
-        """The tip the controller is given now (None until ready)."""
-        if not self.ready():
-            return None
-        if self.mode == "model_offset" and self.offset.offset is not None:
-            return self.predict(self.q) + self.offset.offset
-        return self.tip.copy()
 
     def diagnostics(self) -> dict[str, float]:
         """The filtered offset's size, model_offset only (mm): how far the model is from the measured tip."""
