@@ -424,17 +424,26 @@ class HybridController(Controller):
     """The policy until the measured tip is within `switch` of the goal, or after `stall_steps` on a
     goal, or once the policy has not improved the measured error for `patience` steps (it circles a
     fold or a local minimum: on the Cosserat plant), then a refinement on the measured tip:
-    constrained DLS with an online-corrected Jacobian by default."""
+    constrained DLS with an online-corrected Jacobian by default.
+
+    A goal still farther than `switch` when the policy stalls, or presses a joint against its limit
+    for `press_steps` calls, is planned in joint space first
+    (`replan`, ctr_policy.ik_planner: multi-start IK on the model, the solution fewest steps away):
+    the robot moves there in a straight joint-space line, which gets round what stalled the policy
+    (a bounded joint at its limit with the goal the long way round), and the refinement finishes.
+    Not on the Cosserat model (see _update_plans)."""
 
     name = "hybrid"
 
     def __init__(self, policy: PolicyController, switch: float = 2e-3, dls: DLSController | None = None,
-                 stall_steps: int = 100, patience: int = 20, goal_jump: float = 2e-3):
+                 stall_steps: int = 100, patience: int = 20, goal_jump: float = 2e-3, replan: bool = True,
+                 press_steps: int = 3):
         self.policy = policy
         self.switch = switch
         self.stall_steps = stall_steps
         self.patience = patience
         self.goal_jump = goal_jump
+        self.replan = replan
         # the refinement moves the joints the policy moves (a proximal policy's tubes stay held)
         self.dls = dls or FeedbackDLSController(inner_iterations=4, active_joints=policy.active_joints)
         self.env_config = policy.env_config
@@ -442,14 +451,22 @@ class HybridController(Controller):
         self._goal: np.ndarray | None = None
         self._best = self._since = np.zeros(0)
         self._latched = np.zeros(0, dtype=bool)
+        self._plan: np.ndarray | None = None  # (N, n_joints) joint goals of planned rows
+        self._planned = np.zeros(0, dtype=bool)  # rows moving to their plan
+        self._tried = np.zeros(0, dtype=bool)  # rows planned once on this goal (no second plan)
+        self.press_steps = press_steps
+        self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
 
     def _stalled(self, state: ControlState, err: np.ndarray) -> np.ndarray:
         """Rows whose best measured error is `patience` calls old (counted afresh on a new goal)."""
         if self._goal is None or self._goal.shape != state.goal.shape:
             self._goal, self._best = state.goal.copy(), err.copy()
             self._since, self._latched = np.zeros(len(err), dtype=np.int64), np.zeros(len(err), dtype=bool)
+            self._planned, self._tried = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=bool)
+            self._plan = np.zeros_like(state.q)
         new = np.linalg.norm(state.goal - self._goal, axis=1) > self.goal_jump
         self._goal[new] = state.goal[new]
+        self._planned[new] = self._tried[new] = False
         better = (err < self._best - 1e-5) | new
         self._best = np.where(better, err, self._best)
         self._since = np.where(better, 0, self._since + 1)
@@ -461,15 +478,60 @@ class HybridController(Controller):
         """The refinement runs (on the whole batch) only while some row is near: its Jacobians cost; a
         stateful one then learns from the move since its last call, whoever made it."""
         err = np.linalg.norm(state.error, axis=1)
-        near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | self._stalled(state, err)
+        stalled = self._stalled(state, err)
+        near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled
         out = self.policy.delta(state, model, limits)
+        if self.replan:
+            self._update_plans(state, model, limits, (stalled | self._pressing(state, out, limits))
+                               & (err >= self.switch))
         if near.any():
             out[near] = self.dls.delta(state, model, limits)[near]
+        moving = self._planned & (err >= self.switch) if self.replan else np.zeros(len(err), dtype=bool)
+        if moving.any():
+            from .ik_planner import toward
+
+            out[moving] = toward(state.q[moving], self._plan[moving], limits.step)
         return out
+
+    def _pressing(self, state: ControlState, out: np.ndarray, limits: ControlLimits) -> np.ndarray:
+        """Rows whose policy step has been cut by the joint constraints (a joint pressed against its limit)
+        on `press_steps` consecutive calls: no tip error tells it the goal lies the other way round."""
+        from ctr_description.constraints import project
+
+        cut = np.max(np.abs(project(limits.robot, state.q + out) - state.q - out) / limits.step, axis=1) > 0.5
+        if self._press.shape != cut.shape:
+            self._press = np.zeros(len(cut), dtype=np.int64)
+        self._press = np.where(cut, self._press + 1, 0)
+        return self._press >= self.press_steps
+
+    def _update_plans(self, state: ControlState, model: KinematicModel, limits: ControlLimits,
+                      want: np.ndarray) -> None:
+        """Plan joint goals for rows that stalled far from their goal (once per goal); a plan ends when
+        the robot is there (the refinement takes over)."""
+        from .ik_planner import plan_joint_goals
+
+        if getattr(model, "name", "") == "cosserat":
+            # a straight joint-space line can cross a fold (the tubes snap), and multi-start IK costs
+            # seconds on the exact model: on it the refinement (and the stability guard) go on alone
+            return
+        arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 1e-6)
+        self._planned &= ~arrived
+        rows = np.flatnonzero(want & ~self._tried)
+        if rows.size == 0:
+            return
+        active = ReachConfig(active_joints=self.policy.active_joints).active_mask(limits.robot)
+        qg, e, _ = plan_joint_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step, active,
+                                    rng=np.random.default_rng(len(rows)))
+        ok = e < 0.5 * self.switch  # a plan that lands near the goal on the model
+        self._plan[rows[ok]] = qg[ok]
+        self._planned[rows[ok]] = True
+        self._tried[rows] = True
 
     def reset(self) -> None:
         self.dls.reset()
         self._goal = None
+        self._plan = None
+        self._press = np.zeros(0, dtype=np.int64)
 
 
 class GuardedController(Controller):
