@@ -3,11 +3,16 @@ ctr_policy:
   ros__parameters:
     robot: rig_3tube
     model: constant_curvature       # model of the reachable-workspace check
-    policy: shipped                 # a training output folder, 'shipped', or 'dls' (model-based, no learning)
+    policy: shipped                 # 'shipped' (the robot's shipped policy), a training output folder, or 'dls'
     mode: closed_loop               # closed_loop | hybrid | model_ik
     rate: 100.0                     # Hz
     tolerance: 0.001                # m: "reached" below this
     step_limit: 3000                # ticks without reaching before "unreachable"
     stale_timeout: 0.5              # s: joint_states / tip_pose older than this stop the commanding
     out_of_workspace: clamp         # clamp | reject
-    frame_id: ctr_base
+    frame_id: ctr_base              # the robot's tip frame: rcm on a robot with an RCM base
+    stability_guard: true           # check every command on the Cosserat model (snaps)
+    stability_margin: 0.1           # least Cosserat stability measure of a command
+    tip_input: model_offset         # model_offset | measured | latest (ctr_policy/tip_estimator.py)
+    tip_time_constant: 0.2          # s: low-pass of the measured-minus-model tip offset
+    tip_delay: 0.0                  # s: a tip sample's joints are looked up at its stamp minus this
