@@ -196,3 +196,39 @@ def rig_fixture(ros, tmp_path):
 def mid_config() -> np.ndarray:
     # exposed lengths 60 / 30 / 12 mm, rotations 0
     return np.array([0.060 - ROBOT.lengths[0], 0.030 - ROBOT.lengths[1], 0.012 - ROBOT.lengths[2], 0.0, 0.0, 0.0])
+
+
+@contextlib.contextmanager
+def tracked_plant(ros, tmp_path, rotation, translation, seed: int, probe_name: str, on_true=None, **sensor):
+    """A ±20 % perturbed sim_node whose true tip (remapped to true_tip_pose) drives an Aurora emulator on a pty,
+    and the registration file tracker_node needs (tmp_path/reg.yaml); yields (emulator, port link, probe node).
+
+    rotation, translation: the field generator's placement (ctr_base -> tracker); on_true(msg): also called
+    with every true tip; sensor: AuroraEmulator options (rate, ...). The pty is closed on exit."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+
+    from ctr_hw_bridge import registration
+    from ctr_hw_bridge.aurora_emulator import AuroraEmulator, SensorModel
+    from ctr_sim.sim_node import SimNode
+
+    inv = rotation.inv()
+    registration.save(registration.Registration(inv, -inv.apply(translation)), tmp_path / "reg.yaml")
+    em = AuroraEmulator(SensorModel(noise_mm=0.25), base_to_tracker=(rotation, translation), seed=seed, **sensor)
+    link = str(tmp_path / "aurora")
+    pty = PtyEmulator(em, link=link)
+    try:
+        ros.add(SimNode(context=ros.context, cli_args=["--ros-args", "-r", "tip_pose:=true_tip_pose"],
+                        parameter_overrides=[Parameter("perturb", value=0.2), Parameter("perturb_seed", value=1)]))
+        probe = ros.node(probe_name)
+
+        def forward(m: PoseStamped) -> None:
+            p, o = m.pose.position, m.pose.orientation
+            em.set_tip((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+            if on_true is not None:
+                on_true(m)
+
+        probe.create_subscription(PoseStamped, "true_tip_pose", forward, 50)
+        yield em, link, probe
+    finally:
+        pty.close()

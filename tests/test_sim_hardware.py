@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from hw_rig import tracked_plant
 
 from ctr_description import constraints, load_robot
 from ctr_sim.kinematics import ConstantCurvature
@@ -26,31 +27,14 @@ def test_policy_stops_commanding_while_the_tracker_is_silent_and_resumes_on_vali
     from scipy.spatial.transform import Rotation
     from sensor_msgs.msg import JointState
 
-    from ctr_hw_bridge import registration
-    from ctr_hw_bridge.aurora_emulator import AuroraEmulator, SensorModel
-    from ctr_hw_bridge.grbl_emulator import PtyEmulator
     from ctr_hw_bridge.tracker_node import TrackerNode
     from ctr_policy.policy_node import PolicyNode
-    from ctr_sim.sim_node import SimNode
 
     rot, trans = Rotation.from_euler("z", 40, degrees=True), np.array([0.01, 0.0, -0.3])
-    registration.save(registration.Registration(rot.inv(), -rot.inv().apply(trans)), tmp_path / "reg.yaml")
-    em = AuroraEmulator(SensorModel(noise_mm=0.25), base_to_tracker=(rot, trans), seed=2)
-    link = str(tmp_path / "aurora")
-    pty = PtyEmulator(em, link=link)
     commands: list[float] = []
     tips: list[float] = []
     diags: list[tuple[float, str]] = []
-    try:
-        ros.add(SimNode(context=ros.context, cli_args=["--ros-args", "-r", "tip_pose:=true_tip_pose"],
-                        parameter_overrides=[Parameter("perturb", value=0.2), Parameter("perturb_seed", value=1)]))
-        probe = ros.node("stale_probe")
-
-        def on_true(m: PoseStamped) -> None:
-            p, o = m.pose.position, m.pose.orientation
-            em.set_tip((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
-
-        probe.create_subscription(PoseStamped, "true_tip_pose", on_true, 10)
+    with tracked_plant(ros, tmp_path, rot, trans, 2, "stale_probe") as (em, link, probe):
         probe.create_subscription(JointState, "joint_commands", lambda m: commands.append(time.monotonic()), 100)
         probe.create_subscription(PoseStamped, "tip_pose", lambda m: tips.append(time.monotonic()), 100)
         probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.extend(
@@ -89,8 +73,6 @@ def test_policy_stops_commanding_while_the_tracker_is_silent_and_resumes_on_vali
         silenced("frozen", lambda: setattr(em.sensor, "frozen", True), lambda: setattr(em.sensor, "frozen", False))
         silenced("missing", lambda: setattr(em.sensor, "dropout_rate", 1.0),
                  lambda: setattr(em.sensor, "dropout_rate", 0.0))
-    finally:
-        pty.close()
 
 
 def test_the_simulated_rig_chain_runs_as_processes(ros_env, tmp_path):

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from hw_rig import tracked_plant
 
 from ctr_description import constraints, load_robot
 from ctr_sim.kinematics import ConstantCurvature
@@ -23,30 +24,17 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
     from rclpy.parameter import Parameter
     from scipy.spatial.transform import Rotation
 
-    from ctr_hw_bridge import registration
-    from ctr_hw_bridge.aurora_emulator import AuroraEmulator, SensorModel
-    from ctr_hw_bridge.grbl_emulator import PtyEmulator
     from ctr_hw_bridge.tracker_node import TrackerNode
     from ctr_policy.policy_node import PolicyNode
-    from ctr_sim.sim_node import SimNode
 
     rot, trans = Rotation.from_euler("xyz", [180.0, 0.0, 30.0], degrees=True), np.array([0.02, -0.01, -0.15])
-    registration.save(registration.Registration(rot.inv(), -rot.inv().apply(trans)), tmp_path / "reg.yaml")
-    em = AuroraEmulator(SensorModel(noise_mm=0.25), base_to_tracker=(rot, trans), seed=3, rate=40.0)
-    link = str(tmp_path / "aurora")
-    pty = PtyEmulator(em, link=link)
     true_tip: list[tuple[float, np.ndarray]] = []
-    try:
-        ros.add(SimNode(context=ros.context, cli_args=["--ros-args", "-r", "tip_pose:=true_tip_pose"],
-                        parameter_overrides=[Parameter("perturb", value=0.2), Parameter("perturb_seed", value=1)]))
-        probe = ros.node("tracked_loop_probe")
 
-        def on_true(m: PoseStamped) -> None:
-            p, o = m.pose.position, m.pose.orientation
-            em.set_tip((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
-            true_tip.append((time.monotonic(), np.array([p.x, p.y, p.z])))
+    def on_true(m: PoseStamped) -> None:
+        p = m.pose.position
+        true_tip.append((time.monotonic(), np.array([p.x, p.y, p.z])))
 
-        probe.create_subscription(PoseStamped, "true_tip_pose", on_true, 50)
+    with tracked_plant(ros, tmp_path, rot, trans, 3, "tracked_loop_probe", on_true, rate=40.0) as (_, link, probe):
         target_pub = probe.create_publisher(PointStamped, "target", 10)
         tracker = ros.add(TrackerNode(context=ros.context, parameter_overrides=[
             Parameter("port", value=link), Parameter("rate", value=40.0),
@@ -80,8 +68,6 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
         after = settle("model_offset", goals[1], 5.0)
         assert after < 0.3e-3, f"model_offset: true tip {after * 1e3:.3f} mm off (latest: {before * 1e3:.3f} mm)"
         assert before > max(2 * after, 0.5e-3), f"latest {before * 1e3:.3f} mm, model_offset {after * 1e3:.3f} mm"
-    finally:
-        pty.close()
 
 
 @pytest.mark.parametrize(("params", "want"), [
