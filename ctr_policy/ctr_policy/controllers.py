@@ -479,11 +479,13 @@ class HybridController(Controller):
         stateful one then learns from the move since its last call, whoever made it."""
         err = np.linalg.norm(state.error, axis=1)
         stalled = self._stalled(state, err)
-        near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled
         out = self.policy.delta(state, model, limits)
         if self.replan:
             self._update_plans(state, model, limits, (stalled | self._pressing(state, out, limits))
                                & (err >= self.switch))
+        # a row that has followed a plan is refined from there on (the policy would press on again)
+        near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled | (
+            self._tried & ~self._planned if self.replan else False)
         if near.any():
             out[near] = self.dls.delta(state, model, limits)[near]
         moving = self._planned & (err >= self.switch) if self.replan else np.zeros(len(err), dtype=bool)
@@ -514,7 +516,9 @@ class HybridController(Controller):
             # a straight joint-space line can cross a fold (the tubes snap), and multi-start IK costs
             # seconds on the exact model: on it the refinement (and the stability guard) go on alone
             return
-        arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 1e-6)
+        # there (to a twentieth of a step: measured joints carry noise): the refinement takes over, also
+        # where the plant is not the model and the plan's tip is off the goal
+        arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 0.05)
         self._planned &= ~arrived
         rows = np.flatnonzero(want & ~self._tried)
         if rows.size == 0:
