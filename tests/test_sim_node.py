@@ -36,24 +36,28 @@ def sim(ros):
     return node, probe
 
 
-def test_command_is_followed_at_the_velocity_limit(ros, sim):
+def test_command_is_followed_on_a_straight_line_at_the_velocity_limit(ros, sim):
+    """Coordinated motion, as GRBL's G1: the slowest joint sets the pace, all arrive together."""
     _node, probe = sim
     q0 = probe.q()
     target = q0.copy()
     target[0] -= 0.005  # retract the inner tube 5 mm: 0.5 s at 10 mm/s
-    target[4] += 1.0  # rotate the middle tube 1 rad: 0.32 s at pi rad/s
+    target[4] += 1.0  # rotate the middle tube 1 rad: 0.32 s alone at pi rad/s, here stretched to 0.5 s
     assert C.is_feasible(RIG, target)
     probe.states.clear()
     probe.command(RIG.joint_names, target)
     assert ros.wait_for(lambda: probe.states and np.allclose(probe.q(), target, atol=1e-12), timeout=5)
     vel = np.array([s.velocity for s in probe.states])
-    moving = vel[np.abs(vel[:, 0]) > 0, 0]
-    # every full step at the limit; the number of steps is distance / (vmax * dt)
-    np.testing.assert_allclose(np.abs(moving[:-1]), RIG.velocity_limits[0], rtol=1e-9)
+    moving = vel[np.abs(vel[:, 0]) > 0]
+    # every full step with the translation at its limit; the number of steps is distance / (vmax * dt)
+    np.testing.assert_allclose(np.abs(moving[:-1, 0]), RIG.velocity_limits[0], rtol=1e-9)
     assert abs(len(moving) - 50) <= 1
-    rot = vel[np.abs(vel[:, 4]) > 0, 4]
-    np.testing.assert_allclose(rot[:-1], RIG.velocity_limits[4], rtol=1e-9)
-    assert abs(len(rot) - int(np.ceil(1.0 / (np.pi * 0.01)))) <= 1
+    # the rotation keeps the ratio of the move: the path is the straight joint-space line
+    np.testing.assert_allclose(moving[:, 4], -moving[:, 0] * (1.0 / 0.005), rtol=1e-9)
+    assert np.all(np.abs(moving[:, 4]) < RIG.velocity_limits[4])
+    qs = np.array([s.position for s in probe.states])
+    on_path = (qs - q0) / (target - q0 + (target == q0))  # fraction travelled per joint
+    np.testing.assert_allclose(on_path[:, 0], on_path[:, 4], atol=1e-9)
     # tip_pose of the settled configuration matches the model
     time.sleep(0.1)
     p = probe.tips[-1].pose.position

@@ -431,14 +431,18 @@ class HybridController(Controller):
     (`replan`, ctr_policy.ik_planner: multi-start IK on the model, the solution fewest steps away):
     the robot moves there in a straight joint-space line, which gets round what stalled the policy
     (a bounded joint at its limit with the goal the long way round), and the refinement finishes.
-    Not on the Cosserat model (see _update_plans)."""
+    On the Cosserat model every goal farther than `switch` is planned at once, snap-free
+    (ctr_policy.stable_planner: a straight path checked on the model's branch with `margin`): the
+    policy's own moves cross folds (the tubes snap), and behind the stability guard it stalls."""
 
     name = "hybrid"
 
     def __init__(self, policy: PolicyController, switch: float = 2e-3, dls: DLSController | None = None,
                  stall_steps: int = 100, patience: int = 20, goal_jump: float = 2e-3, replan: bool = True,
-                 press_steps: int = 3):
+                 press_steps: int = 3, margin: float = 0.1, candidates: int = 32):
         self.policy = policy
+        self.margin = margin  # least stability measure of a planned path on the Cosserat model
+        self.candidates = candidates  # workspace samples the stable planner checks per goal
         self.switch = switch
         self.stall_steps = stall_steps
         self.patience = patience
@@ -456,6 +460,7 @@ class HybridController(Controller):
         self._tried = np.zeros(0, dtype=bool)  # rows planned once on this goal (no second plan)
         self.press_steps = press_steps
         self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
+        self._table = None  # the Cosserat workspace the stable planner draws its candidates from
 
     def _stalled(self, state: ControlState, err: np.ndarray) -> np.ndarray:
         """Rows whose best measured error is `patience` calls old (counted afresh on a new goal)."""
@@ -512,21 +517,34 @@ class HybridController(Controller):
         the robot is there (the refinement takes over)."""
         from .ik_planner import plan_joint_goals
 
-        if getattr(model, "name", "") == "cosserat":
-            # a straight joint-space line can cross a fold (the tubes snap), and multi-start IK costs
-            # seconds on the exact model: on it the refinement (and the stability guard) go on alone
-            return
         # there (to a twentieth of a step: measured joints carry noise): the refinement takes over, also
         # where the plant is not the model and the plan's tip is off the goal
         arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 0.05)
         self._planned &= ~arrived
-        rows = np.flatnonzero(want & ~self._tried)
-        if rows.size == 0:
-            return
         active = ReachConfig(active_joints=self.policy.active_joints).active_mask(limits.robot)
-        qg, e, _ = plan_joint_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step, active,
-                                    rng=np.random.default_rng(len(rows)))
-        ok = e < 0.5 * self.switch  # a plan that lands near the goal on the model
+        if getattr(model, "name", "") == "cosserat":
+            if limits.robot.has_base or not active.all():
+                return  # the table holds the tubes' own configurations, every joint free
+            far = np.linalg.norm(state.error, axis=1) >= self.switch
+            rows = np.flatnonzero(far & ~self._tried)
+            if rows.size == 0:
+                return
+            from ctr_sim.workspace import Workspace
+
+            from .stable_planner import plan_stable_goals
+
+            if self._table is None:
+                self._table = Workspace.for_robot(limits.robot, "cosserat")
+            plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
+                                     self._table, margin=self.margin, candidates=self.candidates)
+            qg, ok = plan.q_goal, plan.ok
+        else:
+            rows = np.flatnonzero(want & ~self._tried)
+            if rows.size == 0:
+                return
+            qg, e, _ = plan_joint_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
+                                        active, rng=np.random.default_rng(len(rows)))
+            ok = e < 0.5 * self.switch  # a plan that lands near the goal on the model
         self._plan[rows[ok]] = qg[ok]
         self._planned[rows[ok]] = True
         self._tried[rows] = True

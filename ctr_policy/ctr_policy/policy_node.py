@@ -252,7 +252,9 @@ class PolicyNode(Node):
             return
         res = self.tracker.step(inp.q, inp.tip, self.target)
         t0 = time.perf_counter()
-        guarded = self.guard.check(self.q, res.command)
+        # the robot moves on the straight joint-space line from where it is (GRBL's G1, sim_node):
+        # that line is checked, in sub-steps of at most the thesis step limits
+        guarded = self.guard.check_path(self.q, res.command)
         self.compute.append(res.compute_s + time.perf_counter() - t0)
         self.steps_on_target += 1
         if guarded.limited:

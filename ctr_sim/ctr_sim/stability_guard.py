@@ -128,6 +128,15 @@ class StabilityGuard:
         if self.uz0 is None or np.shape(self.uz0) != (N, n):
             self.uz0, self.last_stability = np.zeros((N, n)), np.full(N, np.nan)
             self._known, self.tip = np.zeros(N, dtype=bool), np.zeros((N, 3))
+        cold = np.flatnonzero(~self._known)
+        if cold.size:
+            # a row seen for the first time: the tubes are at q_from on the equilibrium a cold solve finds
+            # (continuation from the aligned tubes); Newton from a zero twist at q_cmd could land on another
+            sol = self.model.solve(q_from[cold, self.nb:], n_points=None)
+            known = cold[sol.converged]
+            self.uz0[known], self.tip[known] = sol.uz0[sol.converged], sol.position[sol.converged]
+            self.last_stability[known] = sol.stability[sol.converged]
+            self._known[known] = True
         frac = np.ones(N)
         stab = np.array(self.last_stability, dtype=float, copy=True)
         reason = [""] * N
