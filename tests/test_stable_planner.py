@@ -14,7 +14,7 @@ from ctr_policy import protocols
 from ctr_policy.controllers import GuardedController, HybridController, PolicyController
 from ctr_policy.stable_planner import candidate_goals, follow_paths, plan_stable_goals, wrap
 from ctr_sim.kinematics import Cosserat
-from ctr_sim.stability_guard import SNAP_JUMP, StabilityGuard
+from ctr_sim.stability_guard import SNAP_JUMP, StabilityGuard, ensemble_params
 from ctr_sim.workspace import Workspace
 
 RIG = load_robot("rig_3tube")
@@ -89,3 +89,38 @@ def test_hybrid_behind_the_guard_reaches_cosserat_targets_without_snapping():
     m = r["metrics"]
     assert m["snaps"] == 0
     assert m["success_rate"] >= 0.9, m
+
+
+def test_ensemble_parameters_are_the_nominal_tubes_and_seeded_perturbations():
+    assert ensemble_params(RIG, 1) is None
+    p = ensemble_params(RIG, 5, spread=0.2, seed=3)
+    assert all(v.shape == (5, 3) for v in p.values())
+    np.testing.assert_allclose(p["kappa"][0], RIG.precurvatures)
+    ratio = p["kappa"][1:] / RIG.precurvatures
+    assert np.all((ratio >= 0.8) & (ratio <= 1.2)) and np.ptp(ratio) > 0.05
+    np.testing.assert_allclose(ensemble_params(RIG, 5, spread=0.2, seed=3)["kb"], p["kb"])  # deterministic
+    with pytest.raises(ValueError, match="ensemble"):
+        StabilityGuard(RIG, ensemble=0)
+
+
+def test_ensemble_guard_keeps_every_plant_of_it_off_its_fold(model):
+    """Turning tube 2 towards the fold: the ensemble guard stops no later than the nominal one, and none
+    of its plants, followed along the commands it let through, snaps."""
+    members = 4
+    params = ensemble_params(RIG, members)
+    stops = {}
+    for k in (1, members):
+        guard = StabilityGuard(RIG, margin=0.1, ensemble=k)
+        q = SNAP_Q.copy()
+        sol = model.solve(np.repeat(q[None], members, 0), n_points=None, params=params)
+        v, tip = sol.uz0, sol.position
+        for _ in range(45):
+            res = guard.check(q, q + np.r_[0, 0, 0, 0, math.radians(5.0), 0])
+            s = model.solve(np.repeat(res.command[None], members, 0), initial_guess=v, n_points=None, params=params)
+            jumped = np.linalg.norm(s.position - tip, axis=1) > SNAP_JUMP
+            if k == members:
+                assert s.followed.all() and not jumped.any() and np.all(s.stability > 0), math.degrees(res.command[4])
+            q, v, tip = res.command, s.uz0, s.position
+        stops[k] = math.degrees(q[4])
+    assert stops[members] <= stops[1] + 1e-9
+    assert stops[members] > 90  # cautious, not frozen

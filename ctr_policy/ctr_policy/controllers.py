@@ -439,8 +439,13 @@ class HybridController(Controller):
 
     def __init__(self, policy: PolicyController, switch: float = 2e-3, dls: DLSController | None = None,
                  stall_steps: int = 100, patience: int = 20, goal_jump: float = 2e-3, replan: bool = True,
-                 press_steps: int = 3, margin: float = 0.1, candidates: int = 32):
+                 press_steps: int = 3, margin: float = 0.1, candidates: int = 32, ensemble: int = 1,
+                 handover: float = 5e-3):
         self.policy = policy
+        # a Cosserat plan hands over to the refinement this far from the goal: its last step would otherwise
+        # cross the 1 mm a targeting episode stops at anywhere (0.80 vs 0.41 mm mean final error)
+        self.handover = handover
+        self.ensemble = ensemble  # plants a Cosserat plan must keep off their folds (as StabilityGuard's)
         self.margin = margin  # least stability measure of a planned path on the Cosserat model
         self.candidates = candidates  # workspace samples the stable planner checks per goal
         self.switch = switch
@@ -488,12 +493,13 @@ class HybridController(Controller):
         if self.replan:
             self._update_plans(state, model, limits, (stalled | self._pressing(state, out, limits))
                                & (err >= self.switch))
+        handover = self.handover if getattr(model, "name", "") == "cosserat" else self.switch
+        moving = self._planned & (err >= handover) if self.replan else np.zeros(len(err), dtype=bool)
         # a row that has followed a plan is refined from there on (the policy would press on again)
         near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled | (
-            self._tried & ~self._planned if self.replan else False)
+            (self._tried & ~self._planned) | (self._planned & ~moving) if self.replan else False)
         if near.any():
             out[near] = self.dls.delta(state, model, limits)[near]
-        moving = self._planned & (err >= self.switch) if self.replan else np.zeros(len(err), dtype=bool)
         if moving.any():
             from .ik_planner import toward
 
@@ -525,19 +531,28 @@ class HybridController(Controller):
         if getattr(model, "name", "") == "cosserat":
             if limits.robot.has_base or not active.all():
                 return  # the table holds the tubes' own configurations, every joint free
-            far = np.linalg.norm(state.error, axis=1) >= self.switch
-            rows = np.flatnonzero(far & ~self._tried)
+            err = np.linalg.norm(state.error, axis=1)
+            # a new goal, or a refinement stuck (the guard holds it at a fold of its branch, e.g. on a moving
+            # goal) that has fallen behind: plan afresh, the stall counted anew
+            stuck = self._tried & ~self._planned & self._latched & (err >= self.handover)
+            rows = np.flatnonzero(((err >= self.switch) & ~self._tried) | stuck)
             if rows.size == 0:
                 return
+            self._latched[rows], self._since[rows], self._best[rows] = False, 0, err[rows]
             from ctr_sim.workspace import Workspace
 
             from .stable_planner import plan_stable_goals
 
             if self._table is None:
+                from ctr_sim.stability_guard import ensemble_params
+
                 self._table = Workspace.for_robot(limits.robot, "cosserat")
+                self._ensemble = ensemble_params(limits.robot, self.ensemble)
             plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
-                                     self._table, margin=self.margin, candidates=self.candidates)
-            qg, ok = plan.q_goal, plan.ok
+                                     self._table, margin=self.margin, candidates=self.candidates,
+                                     ensemble=self._ensemble)
+            # a plan is worth its detour only if it ends much nearer the goal than the tip is now
+            qg, ok = plan.q_goal, plan.ok & (plan.error < 0.5 * err[rows])
         else:
             rows = np.flatnonzero(want & ~self._tried)
             if rows.size == 0:
@@ -561,9 +576,10 @@ class GuardedController(Controller):
     policy_node sends on the rig. A step that would snap the tubes or end within `margin` of a snap is
     shortened (halved, or held); each row keeps its own equilibrium branch."""
 
-    def __init__(self, inner: Controller, margin: float = 0.1):
+    def __init__(self, inner: Controller, margin: float = 0.1, ensemble: int = 1):
         self.inner = inner
         self.margin = margin
+        self.ensemble = ensemble  # plants the guard checks on (ctr_sim.stability_guard)
         self.name = f"{inner.name}+guard"
         self.env_config = inner.env_config
         self.obs_tolerance = inner.obs_tolerance
@@ -575,7 +591,7 @@ class GuardedController(Controller):
 
         dq = self.inner.delta(state, model, limits)
         if self._guard is None:
-            self._guard = StabilityGuard(model.robot, self.margin)
+            self._guard = StabilityGuard(model.robot, self.margin, ensemble=self.ensemble)
         frac, _, _ = self._guard.fractions(state.q, state.q + dq)
         return dq * frac[:, None]
 

@@ -15,7 +15,7 @@ from ctr_sim.kinematics import MODELS
 from ctr_sim.plant import PlantSpec
 
 from . import protocols
-from .controllers import SHIPPED_POLICY, GuardedController, make_controller
+from .controllers import SHIPPED_POLICY, GuardedController, HybridController, make_controller
 
 CONTROLLERS = ("policy", "jacobian", "dls", "dls_feedback", "hybrid")
 PROTOCOLS = ("targeting", "path", "precision")
@@ -23,27 +23,31 @@ PROTOCOLS = ("targeting", "path", "precision")
 
 def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
              seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
-             max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None) -> dict[str, Any]:
+             max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None,
+             guard_ensemble: int = 1) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: the controllers' kinematic model (e.g. 'cosserat') instead of the one the policy was trained on;
     the plant runs it too unless `plant` names another (plant.model) or perturbs the tubes.
     max_steps: step limit of a targeting episode ([Thesis]: 50).
-    guard: every controller's steps go through the stability guard with this margin (as policy_node's do).
+    guard: every controller's steps go through the stability guard with this margin (as policy_node's do);
+    guard_ensemble: plants it checks on (1: the nominal model; K: and K - 1 with tubes ±20 %).
     """
     from tqdm import tqdm
 
     results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
                                "model": model or "as trained", "targeting_max_steps": max_steps,
                                "plant": vars(plant) if plant else "as the model", "stability_guard": guard,
-                               "controllers": {}}
+                               "guard_ensemble": guard_ensemble, "controllers": {}}
     env = {"model": model} if model else None
     raw: dict[str, Any] = {}
     jobs = [(c, p) for c in controllers for p in protocol_names]
     for cname, pname in tqdm(jobs, desc="ctr-eval", disable=not progress):
         ctrl = make_controller(cname, policy)
+        if isinstance(ctrl, HybridController):
+            ctrl.ensemble = guard_ensemble  # its Cosserat plans keep off the same plants' folds
         if guard is not None:
-            ctrl = GuardedController(ctrl, guard)
+            ctrl = GuardedController(ctrl, guard, ensemble=guard_ensemble)
         t0 = time.perf_counter()
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
@@ -182,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=50, help="targeting: step limit per episode ([Thesis]: 50)")
     ap.add_argument("--guard", type=float, metavar="MARGIN",
                     help="pass every step through the stability guard with this margin, as policy_node does")
+    ap.add_argument("--guard-ensemble", type=int, default=1, metavar="K",
+                    help="the guard checks every step on K plants: the nominal one and K - 1 with tubes ±20 %% "
+                         "(robust to parameter error; default 1)")
     args = ap.parse_args(argv)
     import torch
 
@@ -198,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--max-steps must be >= 1, got {args.max_steps}")
     if args.guard is not None and not args.guard >= 0:
         ap.error(f"--guard must be a margin >= 0, got {args.guard}")
+    if args.guard_ensemble < 1:
+        ap.error(f"--guard-ensemble must be >= 1, got {args.guard_ensemble}")
     plant = PlantSpec(args.plant_model, args.perturb, args.perturb_seed, args.tip_noise, args.translation_noise,
                       args.rotation_noise, args.latency)
     try:
@@ -205,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model,
-                   max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard)
+                   max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard,
+                   guard_ensemble=args.guard_ensemble)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -40,7 +40,7 @@ from ctr_sim.stability_guard import StabilityGuard
 from ctr_sim.workspace import Workspace
 
 from .closed_loop import MODES, Tracker, make_tracker_controller
-from .controllers import PolicyLoadError
+from .controllers import HybridController, PolicyLoadError
 from .tip_estimator import TIP_INPUTS, TipInput
 
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
@@ -73,8 +73,14 @@ class PolicyNode(Node):
                         "snap or lies within stability_margin of a snap")
         p["stability_margin"] = declare(self, "stability_margin", 0.1, minimum=0.0, maximum=100.0,
                                         description="least Cosserat stability measure of a command (1: straight tubes)")
+        p["stability_ensemble"] = declare(
+            self, "stability_ensemble", 1, minimum=1, maximum=64,
+            description="plants the guard (and a hybrid's Cosserat plan) check every move on: the nominal one and "
+                        "the others with tubes +-20 %; > 1 is robust to parameter error, and more cautious")
         try:
             controller = make_tracker_controller(p["policy"], p["mode"], robot.name)
+            if isinstance(controller, HybridController):
+                controller.ensemble = int(p["stability_ensemble"])
             self.tracker = Tracker(controller, p["mode"], robot=robot, model=p["model"], period=1.0 / float(p["rate"]))
         except (PolicyLoadError, OSError, ValueError, KeyError, TypeError) as exc:
             raise ParameterError("policy", p["policy"], f"cannot load it: {exc}") from None
@@ -105,7 +111,8 @@ class PolicyNode(Node):
         self.tip_input = TipInput(p["tip_input"], self.tracker.model.tip_position, float(p["tip_time_constant"]),
                                   float(p["tip_delay"]), horizon=max(1.0, 2.0 * float(p["stale_timeout"])))
         self.workspace = Workspace.for_robot(self.robot, p["model"])
-        self.guard = StabilityGuard(self.robot, float(p["stability_margin"]), enabled=bool(p["stability_guard"]))
+        self.guard = StabilityGuard(self.robot, float(p["stability_margin"]), enabled=bool(p["stability_guard"]),
+                                    ensemble=int(p["stability_ensemble"]))
         self.p = p
         self.q: np.ndarray | None = None
         self.tip: np.ndarray | None = None

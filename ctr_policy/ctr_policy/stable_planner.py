@@ -60,14 +60,16 @@ def candidate_goals(table: Workspace, robot: Robot, q: np.ndarray, goal: np.ndar
 
 
 def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, margin: float,
-                 uz0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 uz0: np.ndarray | None = None,
+                 params: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Follow M straight joint-space paths q_from -> q_to (M, 2n) on the Cosserat model, each from its
     branch (uz0 (M, n); None: the equilibrium a cold solve finds at q_from), in sub-steps of at most
     `step`: per path, whether it stays on its branch with stability >= margin all the way, the least
     stability met, and the tip (M, 3) where the branch ends (at q_to there can be more than one stable
-    equilibrium: the one a cold solve finds need not be the one the tubes arrive at)."""
+    equilibrium: the one a cold solve finds need not be the one the tubes arrive at). params: tube
+    parameters per path (Cosserat.solve's, each (M, n)), e.g. one plant of an ensemble per path."""
     sub = np.maximum(np.ceil(np.max(np.abs(q_to - q_from) / step, axis=1)), 1.0)
-    start = model.solve(q_from, initial_guess=uz0, n_points=None)
+    start = model.solve(q_from, initial_guess=uz0, n_points=None, params=params)
     uz, tip = start.uz0, start.position
     ok = start.converged.copy()
     least = np.where(ok, start.stability, -np.inf)
@@ -76,7 +78,8 @@ def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, 
         if live.size == 0:
             break
         x = q_from[live] + (i / sub[live])[:, None] * (q_to[live] - q_from[live])
-        s = model.solve(x, initial_guess=uz[live], n_points=None)
+        s = model.solve(x, initial_guess=uz[live], n_points=None,
+                        params=None if params is None else {k: v[live] for k, v in params.items()})
         jump = np.linalg.norm(s.position - tip[live], axis=1) > SNAP_JUMP
         good = s.converged & s.followed & ~jump & (s.stability >= margin)
         ok[live[~good]] = False
@@ -87,19 +90,28 @@ def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, 
 
 def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray,
                       table: Workspace, margin: float = 0.1, candidates: int = 16,
-                      tolerance: float = 2e-3) -> StablePlan:
+                      tolerance: float = 2e-3, ensemble: dict[str, np.ndarray] | None = None) -> StablePlan:
     """Snap-free joint goals for tips `goal` (N, 3) from configurations q (N, n_joints) (see the module
     docstring); step: per-step limits (n_joints,), which count the steps and size the path checks;
-    tolerance: how much farther from the goal than the nearest arrival a quicker path may end."""
+    tolerance: how much farther from the goal than the nearest arrival a quicker path may end;
+    ensemble: tube parameters of K plants (Cosserat.solve's keys, each (K, n), the first the nominal
+    one, e.g. StabilityGuard's): a path must stay off the folds of all of them; it ends where the first
+    plant's branch ends."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     goal = np.atleast_2d(np.asarray(goal, dtype=float))
     N, nj = q.shape
     step = np.asarray(step, dtype=float)
     cand, _ = candidate_goals(table, robot, q, goal, candidates)
     starts = np.repeat(q, candidates, axis=0)
-    ok, _, tip = follow_paths(model, starts, cand.reshape(-1, nj), step, margin)
-    ok = ok.reshape(N, candidates)
-    dist = np.linalg.norm(tip.reshape(N, candidates, 3) - goal[:, None], axis=2)
+    ends = cand.reshape(-1, nj)
+    K = 1 if ensemble is None else len(next(iter(ensemble.values())))
+    params = None
+    if K > 1:
+        starts, ends = np.repeat(starts, K, axis=0), np.repeat(ends, K, axis=0)
+        params = {k: np.tile(v, (N * candidates, 1)) for k, v in ensemble.items()}
+    ok, _, tip = follow_paths(model, starts, ends, step, margin, params=params)
+    ok = ok.reshape(N, candidates, K).all(axis=2)
+    dist = np.linalg.norm(tip.reshape(N, candidates, K, 3)[:, :, 0] - goal[:, None], axis=2)
     steps = np.max(np.abs(cand - q[:, None]) / step, axis=2)
     # the fewest steps among the paths that arrive near the goal (within the nearest arrival + tolerance)
     near = ok & (dist <= np.min(np.where(ok, dist, np.inf), axis=1, keepdims=True) + tolerance)

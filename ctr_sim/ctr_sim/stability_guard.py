@@ -9,6 +9,13 @@ accepted twist): if it would lose that branch or come within `margin` of the fol
 shortened (halved, up to `tries` times) and, if no part of it is safe, the robot holds. Inside the
 margin (e.g. where the robot started) a step is allowed if it raises the stability measure. Models
 without elastic instability (constant curvature, dominant stiffness) pass every command.
+
+A real rig's folds are not the nominal model's: with tube parameters 20 % off, a guard on the nominal
+model let 26 snaps through in 200 targets. With `ensemble` K > 1 the guard checks every move on K
+plants at once, the nominal one and K - 1 with precurvature, curved length and moduli scaled within
+±`spread` (seeded, `ctr_sim.plant.perturbed_robot`), each on its own branch, and lets a move through
+only where all of them stay off their folds: a robust check over the parameter uncertainty, at K
+solves per check (batched).
 """
 
 from __future__ import annotations
@@ -19,12 +26,25 @@ import numpy as np
 
 from ctr_description import Robot, constraints
 from ctr_sim.kinematics import Cosserat
+from ctr_sim.plant import perturbed_robot
 
 # A tip that moves more than this between two measurements (one control step within the thesis
 # limits, or one simulator tick) snapped: no smooth constant-curvature step of the rig of at most
 # 1 mm and 5° moves its tip more than 10.1 mm (max over 200k random corner steps), while a snap
 # releases the stored torsion at once and moves it by centimetres (40-90 mm in the tests' cases).
 SNAP_JUMP = 0.012  # m
+
+
+def ensemble_params(robot: Robot, members: int, spread: float = 0.2, seed: int = 0) -> dict[str, np.ndarray] | None:
+    """Tube parameters (Cosserat.solve's keys, each (members, n)) of the nominal robot and members - 1
+    plants with precurvature, curved length and moduli scaled within ±spread (seeds seed+1, ...);
+    None for one member (the nominal model alone)."""
+    if members <= 1:
+        return None
+    plants = [robot] + [perturbed_robot(robot, seed + k, spread) for k in range(1, members)]
+    return {"Lc": np.array([p.curved_lengths for p in plants]), "kappa": np.array([p.precurvatures for p in plants]),
+            "kb": np.array([p.bending_stiffnesses for p in plants]),
+            "kt": np.array([p.torsional_stiffnesses for p in plants])}
 
 
 @dataclass(frozen=True)
@@ -50,16 +70,25 @@ class StabilityGuard:
     enabled=False passes everything (e.g. for a robot with torsionally rigid tubes).
     """
 
-    def __init__(self, robot: Robot, margin: float = 0.1, tries: int = 4, enabled: bool = True):
+    def __init__(self, robot: Robot, margin: float = 0.1, tries: int = 4, enabled: bool = True,
+                 ensemble: int = 1, spread: float = 0.2, seed: int = 0):
         if not (np.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"stability margin must be finite and >= 0, got {margin!r}")
         if tries < 0:
             raise ValueError(f"tries must be >= 0, got {tries!r}")
+        if ensemble < 1:
+            raise ValueError(f"ensemble must be >= 1 (1: the nominal model alone), got {ensemble!r}")
+        if not 0.0 <= spread < 1.0:
+            raise ValueError(f"spread must be in [0, 1), got {spread!r}")
         # a base (seed 000's RCM) moves the tubes rigidly: only their own joints [beta, alpha] can snap
         self.nb = robot.n_base_joints
-        self.model = Cosserat(robot.distal(), warm_start=False) if enabled else None
+        tubes = robot.distal()
+        self.model = Cosserat(tubes, warm_start=False) if enabled else None
         self.margin = float(margin)
         self.tries = int(tries)
+        self.members = int(ensemble)
+        self.spread = float(spread)
+        self._params = ensemble_params(tubes, self.members, spread, seed)
         self.reset()
         if self.model is not None:
             # compile the solver's kernels now (numba, tens of seconds on a fresh install), not in the
@@ -70,24 +99,53 @@ class StabilityGuard:
 
     def reset(self) -> None:
         """Forget the branches (e.g. after the robot was moved by something else): the next check is cold."""
-        self.uz0: np.ndarray | None = None  # (N, n): the branch of each row's last accepted command
-        self.last_stability = np.full(1, np.nan)
-        self._known = np.zeros(1, dtype=bool)
-        self.tip = np.zeros((1, 3))
+        self.uz0: np.ndarray | None = None  # (N x K, n): each row's and plant's branch at its last accepted command
+        self.last_stability = np.full(self.members, np.nan)
+        self._known = np.zeros(self.members, dtype=bool)
+        self.tip = np.zeros((self.members, 3))
 
     @property
     def stability(self) -> float:
-        """The stability measure at the last accepted (single) command; nan before any."""
-        return float(self.last_stability[0]) if len(self.last_stability) == 1 else float("nan")
+        """The stability measure at the last accepted (single) command, least over the ensemble; nan before any."""
+        if len(self.last_stability) != self.members:
+            return float("nan")
+        return float(np.min(self.last_stability))
 
     def adopt(self, q: np.ndarray) -> None:
         """The robot is at q (measured, e.g. after a stop): follow the equilibrium found there from now on."""
         self.reset()
         if self.model is not None:
-            sol = self.model.solve(np.asarray(q, dtype=float)[None, self.nb:], n_points=None)
-            if sol.converged[0]:
-                self.uz0, self.last_stability, self._known = sol.uz0.copy(), sol.stability.copy(), np.ones(1, bool)
-                self.tip = sol.position.copy()
+            q = np.asarray(q, dtype=float)[None]
+            self._start(q, 1)
+            self._cold(q)
+
+    def _solve(self, q: np.ndarray, rows: np.ndarray, guess: np.ndarray | None):
+        """Solve the tubes' configurations q (m, 2n + base) for ensemble rows `rows` (m,) (row = N index x K
+        + member), from the twists `guess` (None: cold)."""
+        params = None
+        if self._params is not None:
+            member = rows % self.members
+            params = {k: v[member] for k, v in self._params.items()}
+        return self.model.solve(q[:, self.nb:], initial_guess=guess, n_points=None, params=params)
+
+    def _start(self, q_from: np.ndarray, N: int) -> None:
+        """Fresh state for N rows (a new batch size starts them afresh, cold)."""
+        rows = N * self.members
+        n = self.model.n_tubes
+        self.uz0, self.last_stability = np.zeros((rows, n)), np.full(rows, np.nan)
+        self._known, self.tip = np.zeros(rows, dtype=bool), np.zeros((rows, 3))
+
+    def _cold(self, q_from: np.ndarray) -> None:
+        """Rows seen for the first time: the tubes are at q_from on the equilibrium a cold solve finds
+        (continuation from the aligned tubes); Newton from a zero twist at a command could land on another."""
+        cold = np.flatnonzero(~self._known)
+        if cold.size == 0:
+            return
+        sol = self._solve(q_from[cold // self.members], cold, None)
+        c = sol.converged
+        known = cold[c]
+        self.uz0[known], self.tip[known], self.last_stability[known] = sol.uz0[c], sol.position[c], sol.stability[c]
+        self._known[known] = True
 
     def check_path(self, q_from: np.ndarray, q_to: np.ndarray, max_translation: float = 1e-3,
                    max_rotation: float = np.radians(5.0)) -> GuardResult:
@@ -123,22 +181,13 @@ class StabilityGuard:
         move that is safe (1, 1/2, ... or 0: hold), the stability measure there, and why a move was cut.
 
         The rows keep their branches between calls (a new N starts them afresh, cold)."""
-        N = q_from.shape[0]
-        n = self.model.n_tubes
-        if self.uz0 is None or np.shape(self.uz0) != (N, n):
-            self.uz0, self.last_stability = np.zeros((N, n)), np.full(N, np.nan)
-            self._known, self.tip = np.zeros(N, dtype=bool), np.zeros((N, 3))
-        cold = np.flatnonzero(~self._known)
-        if cold.size:
-            # a row seen for the first time: the tubes are at q_from on the equilibrium a cold solve finds
-            # (continuation from the aligned tubes); Newton from a zero twist at q_cmd could land on another
-            sol = self.model.solve(q_from[cold, self.nb:], n_points=None)
-            known = cold[sol.converged]
-            self.uz0[known], self.tip[known] = sol.uz0[sol.converged], sol.position[sol.converged]
-            self.last_stability[known] = sol.stability[sol.converged]
-            self._known[known] = True
+        N, K = q_from.shape[0], self.members
+        if self.uz0 is None or len(self.uz0) != N * K:
+            self._start(q_from, N)
+        self._cold(q_from)
         frac = np.ones(N)
-        stab = np.array(self.last_stability, dtype=float, copy=True)
+        last_row = self.last_stability.reshape(N, K)
+        stab = np.min(last_row, axis=1) if K > 1 else last_row[:, 0].copy()
         reason = [""] * N
         pending = np.ones(N, dtype=bool)
         for _ in range(self.tries + 1):
@@ -146,24 +195,33 @@ class StabilityGuard:
             if idx.size == 0:
                 break
             q = q_from[idx] + frac[idx, None] * (q_cmd[idx] - q_from[idx])
-            sol = self.model.solve(q[:, self.nb:], initial_guess=self.uz0[idx], n_points=None)
+            rows = (idx[:, None] * K + np.arange(K)[None]).ravel()  # every member of every pending row
+            sol = self._solve(np.repeat(q, K, axis=0), rows, self.uz0[rows])
             # a branch that ends, or a tip that would jump (near a fold the branch is followed but the
             # tip moves by centimetres for a tiny step), is a snap
-            jump = np.linalg.norm(sol.position - self.tip[idx], axis=-1) > SNAP_JUMP
-            lost = self._known[idx] & (~sol.followed | jump)
-            last = self.last_stability[idx]
+            jump = np.linalg.norm(sol.position - self.tip[rows], axis=-1) > SNAP_JUMP
+            lost = self._known[rows] & (~sol.followed | jump)
+            last = self.last_stability[rows]
             # within the margin a move is still allowed if it goes away from the fold
             safe = (sol.stability >= self.margin) | (np.isfinite(last) & (sol.stability > last))
-            ok = sol.converged & safe & ~lost
+            ok_member = (sol.converged & safe & ~lost).reshape(-1, K)
+            ok = ok_member.all(axis=1)  # every plant of the ensemble stays off its folds
             good = idx[ok]
-            self.uz0[good], self.last_stability[good], stab[good] = sol.uz0[ok], sol.stability[ok], sol.stability[ok]
-            self.tip[good] = sol.position[ok]
-            self._known[good] = True
+            good_rows = (good[:, None] * K + np.arange(K)[None]).ravel()
+            sel = np.repeat(ok, K)
+            self.uz0[good_rows], self.last_stability[good_rows] = sol.uz0[sel], sol.stability[sel]
+            self.tip[good_rows] = sol.position[sel]
+            self._known[good_rows] = True
+            stab[good] = np.min(sol.stability[sel].reshape(-1, K), axis=1)
             pending[good] = False
+            lost_row = lost.reshape(-1, K).any(axis=1)
+            conv_row = sol.converged.reshape(-1, K).all(axis=1)
+            least = np.min(sol.stability.reshape(-1, K), axis=1)
             for k in np.flatnonzero(~ok):
-                reason[idx[k]] = ("the tubes would snap (their equilibrium branch ends)" if lost[k] else
-                                  f"stability {sol.stability[k]:.3g} below the margin {self.margin:g}"
-                                  if sol.converged[k] else "no equilibrium found")
+                who = "" if K == 1 else f" (on {K - int(ok_member[k].sum())} of {K} plants)"
+                reason[idx[k]] = ("the tubes would snap (their equilibrium branch ends)" + who if lost_row[k] else
+                                  f"stability {least[k]:.3g} below the margin {self.margin:g}" + who
+                                  if conv_row[k] else "no equilibrium found")
             frac[idx[~ok]] *= 0.5
         frac[pending] = 0.0  # no part of the move is safe: hold
         return frac, stab, reason
