@@ -179,6 +179,7 @@ NODE_CASES = [
     ("policy", {"step_limit": -1}, "parameter step_limit=-1: must be an integer >= 1"),
     ("policy", {"stale_timeout": math.inf}, "parameter stale_timeout=inf: must be a finite number > 0"),
     ("policy", {"rate": math.inf}, "parameter rate=inf"),
+    ("policy", {"stability_ensemble": 0}, "parameter stability_ensemble=0: must be an integer in [1, 64]"),
     ("policy", {"robot": "nonexistent"}, "parameter robot='nonexistent'"),
     ("policy", {"policy": "garbage.pth"}, "not a training output folder"),
     ("policy", {"policy": "malformed"}, "config.yaml: not valid YAML"),

@@ -63,3 +63,17 @@ def test_policy_node_drives_a_perturbed_cosserat_plant_without_a_snap(ros):
         errors.append(float(np.linalg.norm(sim.model.solve(sim.q, n_points=None).position - goal)))
     assert max(errors) < 1e-3, errors
     assert sim.counts["snaps"] == 0
+
+
+def test_stability_ensemble_reaches_the_guard_and_the_hybrids_plans(ros):
+    """`stability_ensemble:=3`: the guard checks every move on three plants, and a hybrid's Cosserat
+    plans keep off the same plants' folds."""
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+        Parameter("mode", value="hybrid"), Parameter("model", value="cosserat"),
+        Parameter("stability_ensemble", value=3)]))
+    assert pol.guard.members == 3 and pol.tracker.controller.ensemble == 3
+    q = np.asarray(SNAP_Q)
+    turn = q.copy()
+    turn[4] = math.radians(225.0)  # through the nominal tubes' fold near 184°
+    res = pol.guard.check_path(q, turn)
+    assert res.limited and res.command[4] < math.radians(184.0) and "plants" in res.reason, res
