@@ -12,7 +12,7 @@ from ctr_description import load_robot
 from ctr_description.constraints import is_feasible, sample
 from ctr_policy import protocols
 from ctr_policy.controllers import GuardedController, HybridController, PolicyController
-from ctr_policy.stable_planner import candidate_goals, follow_paths, plan_stable_goals, wrap
+from ctr_policy.stable_planner import aligned_legs, candidate_goals, follow_paths, plan_stable_goals, wrap
 from ctr_sim.kinematics import Cosserat
 from ctr_sim.stability_guard import SNAP_JUMP, StabilityGuard, ensemble_params
 from ctr_sim.workspace import Workspace
@@ -36,7 +36,7 @@ def table():
 def test_a_path_across_the_fold_is_refused_and_one_short_of_it_accepted(model):
     short, across = SNAP_Q.copy(), SNAP_Q.copy()
     short[4], across[4] = math.radians(150.0), math.radians(200.0)
-    ok, least, tip = follow_paths(model, np.array([SNAP_Q, SNAP_Q]), np.array([short, across]), STEP, margin=0.1)
+    ok, least, tip, _ = follow_paths(model, np.array([SNAP_Q, SNAP_Q]), np.array([short, across]), STEP, margin=0.1)
     assert ok.tolist() == [True, False]
     assert least[0] >= 0.1
     np.testing.assert_allclose(tip[0], model.solve(short[None], initial_guess=None, n_points=None).position[0],
@@ -62,12 +62,42 @@ def test_plans_are_feasible_snap_free_and_end_near_the_goal(model, table):
     plan = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1)
     assert plan.ok.mean() >= 0.9
     assert all(is_feasible(RIG, g) for g in plan.q_goal)
-    ok, least, tip = follow_paths(model, q[plan.ok], plan.q_goal[plan.ok], STEP, margin=0.1)
+    ok, least, tip, _ = follow_paths(model, q[plan.ok], plan.q_goal[plan.ok], STEP, margin=0.1)
     assert ok.all() and np.all(least >= 0.1)  # the tubes get there without snapping
     arrived = np.linalg.norm(tip - goal[plan.ok], axis=1)
     np.testing.assert_allclose(arrived, plan.error[plan.ok], atol=1e-9)
     assert np.median(arrived) < 3e-3  # a sampled table: the refinement finishes from there
     np.testing.assert_array_equal(plan.q_goal[~plan.ok], q[~plan.ok])  # no path: stay
+
+
+# ctr-eval's Cosserat target 194 (seed 0): from this start every straight path near the goal folds or
+# ends on another equilibrium, ~40 mm off
+WOUND_Q = np.array([-0.26762848758099345, -0.14752691570088144, -0.05579058864116088,
+                    -2.519360474763521, -1.5195795863230548, 1.3506812229021152])
+WOUND_GOAL = np.array([-0.0482226036088339, -0.03075956766055317, 0.05124698295978544])
+
+
+def test_aligned_legs_pass_the_aligned_tubes_and_end_on_the_candidate(table):
+    cand = table.configurations[:7]
+    via, end = aligned_legs(RIG, cand)
+    ref = int(np.argmax(RIG.bending_stiffnesses))
+    np.testing.assert_array_equal(via[:, :3], cand[:, :3])
+    np.testing.assert_allclose(via[:, 3:], cand[:, 3 + ref:4 + ref].repeat(3, axis=1))
+    np.testing.assert_allclose(wrap(end[:, 3:] - cand[:, 3:]), 0.0, atol=1e-9)  # the same equilibria
+    assert np.all(np.abs(end[:, 3:] - via[:, 3:]) <= np.pi + 1e-12)  # the short way round from aligned
+
+
+def test_where_every_straight_path_folds_the_plan_goes_by_way_of_the_aligned_tubes(model, table):
+    q, goal = WOUND_Q[None], WOUND_GOAL[None]
+    straight = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1, two_leg=False)
+    plan = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1)
+    assert not straight.ok[0] or straight.error[0] > 10e-3
+    assert plan.ok[0] and plan.error[0] < 3e-3, plan.error
+    assert np.ptp(plan.via[0, 3:]) < 1e-12 and not np.allclose(plan.via, plan.q_goal)  # aligned waypoint
+    ok1, least1, _, uz = follow_paths(model, q, plan.via, STEP, margin=0.1)
+    ok2, least2, tip, _ = follow_paths(model, plan.via, plan.q_goal, STEP, margin=0.1, uz0=uz)
+    assert ok1[0] and ok2[0] and min(least1[0], least2[0]) >= 0.1  # both legs snap-free
+    np.testing.assert_allclose(np.linalg.norm(tip[0] - goal[0]), plan.error[0], atol=1e-9)
 
 
 def test_guard_starts_from_the_equilibrium_the_tubes_are_on(model):
@@ -89,6 +119,18 @@ def test_hybrid_behind_the_guard_reaches_cosserat_targets_without_snapping():
     m = r["metrics"]
     assert m["snaps"] == 0
     assert m["success_rate"] >= 0.9, m
+
+
+def test_hybrid_follows_a_two_leg_plan_to_a_goal_no_straight_path_reaches():
+    """The wound start above: behind the guard the hybrid goes by way of the aligned tubes, without a
+    snap, and its refinement finishes on the goal within the 100-step limit."""
+    ctrl = GuardedController(HybridController(PolicyController.from_dir(COSSERAT_POLICY)), 0.1)
+    core = protocols.make_core(ctrl, 1, 0, {"model": "cosserat"}, max_steps=100)
+    core.reset_envs(np.arange(1), start=WOUND_Q[None], goal=WOUND_GOAL[None])
+    start = np.linalg.norm(core.goal - core.tip, axis=1)[0]
+    r = protocols.run_episodes(ctrl, core, 1e-3, 100)
+    assert start > 50e-3 and r["errors"][0] < 1e-3, (start, r["errors"])
+    assert core.snaps.sum() == 0
 
 
 def test_ensemble_parameters_are_the_nominal_tubes_and_seeded_perturbations():
@@ -124,3 +166,27 @@ def test_ensemble_guard_keeps_every_plant_of_it_off_its_fold(model):
         stops[k] = math.degrees(q[4])
     assert stops[members] <= stops[1] + 1e-9
     assert stops[members] > 90  # cautious, not frozen
+
+
+def test_a_move_the_guard_holds_is_offered_along_the_fold(model):
+    """Turning tube 2 into its fold: once the guard holds the turn, `slide` gives a move within the
+    constraints and the step's size that the guard lets through, which does not lower the stability
+    measure under the margin, and which the tubes follow without a snap."""
+    guard = StabilityGuard(RIG, margin=0.1)
+    turn = np.r_[0, 0, 0, 0, math.radians(5.0), 0]
+    q = SNAP_Q.copy()
+    for _ in range(60):
+        res = guard.check(q, q + turn)
+        if res.fraction == 0.0:
+            break
+        q = res.command
+    assert res.fraction == 0.0, "the guard never held the turn"
+    assert np.array_equal(guard.slide(q, q + turn, which=np.zeros(1, bool))[0], q + turn)  # not asked: as given
+    slid = guard.slide(q, q + turn)[0]
+    assert is_feasible(RIG, slid) and not np.allclose(slid, q + turn)
+    assert np.max(np.abs(slid - q) / STEP) <= 1.0 + 1e-9
+    before, uz, tip = guard.last_stability.copy(), guard.uz0.copy(), guard.tip.copy()
+    out = guard.check(q, slid)
+    assert out.fraction > 0.0 and out.stability >= min(0.1, before[0])
+    there = model.solve(out.command[None], initial_guess=uz, n_points=None)  # on from the tubes' branch
+    assert there.followed[0] and np.linalg.norm(there.position - tip) < SNAP_JUMP

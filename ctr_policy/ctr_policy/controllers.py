@@ -432,8 +432,12 @@ class HybridController(Controller):
     the robot moves there in a straight joint-space line, which gets round what stalled the policy
     (a bounded joint at its limit with the goal the long way round), and the refinement finishes.
     On the Cosserat model every goal farther than `switch` is planned at once, snap-free
-    (ctr_policy.stable_planner: a straight path checked on the model's branch with `margin`): the
-    policy's own moves cross folds (the tubes snap), and behind the stability guard it stalls."""
+    (ctr_policy.stable_planner: a straight path, or two by way of the aligned tubes, checked on the
+    model's branch with `margin`): the policy's own moves cross folds (the tubes snap), and behind the
+    stability guard it stalls. Such a plan is taken only if it ends at most half as far from the goal
+    as the tip is; it hands over to the refinement at `handover` (the refinement's last steps land
+    nearer the goal than a plan's), goes on along the plan if the refinement stalls short of its end,
+    and a refinement stuck farther than `handover` plans afresh."""
 
     name = "hybrid"
 
@@ -462,6 +466,10 @@ class HybridController(Controller):
         self._latched = np.zeros(0, dtype=bool)
         self._plan: np.ndarray | None = None  # (N, n_joints) joint goals of planned rows
         self._planned = np.zeros(0, dtype=bool)  # rows moving to their plan
+        self._resumed = np.zeros(0, dtype=bool)  # planned rows back on their plan after a stalled handover
+        self._handed = np.zeros(0, dtype=np.int64)  # calls a planned row has been refined short of its plan's end
+        self._leg = np.zeros(0, dtype=bool)  # planned rows on the first leg of a two-leg plan (to its waypoint)
+        self._final: np.ndarray | None = None  # (N, n_joints) the last leg's joint goal of a two-leg plan
         self._tried = np.zeros(0, dtype=bool)  # rows planned once on this goal (no second plan)
         self.press_steps = press_steps
         self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
@@ -473,10 +481,12 @@ class HybridController(Controller):
             self._goal, self._best = state.goal.copy(), err.copy()
             self._since, self._latched = np.zeros(len(err), dtype=np.int64), np.zeros(len(err), dtype=bool)
             self._planned, self._tried = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=bool)
+            self._resumed, self._handed = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=np.int64)
+            self._leg, self._final = np.zeros(len(err), dtype=bool), np.zeros_like(state.q)
             self._plan = np.zeros_like(state.q)
         new = np.linalg.norm(state.goal - self._goal, axis=1) > self.goal_jump
         self._goal[new] = state.goal[new]
-        self._planned[new] = self._tried[new] = False
+        self._planned[new] = self._tried[new] = self._resumed[new] = self._leg[new] = False
         better = (err < self._best - 1e-5) | new
         self._best = np.where(better, err, self._best)
         self._since = np.where(better, 0, self._since + 1)
@@ -494,7 +504,14 @@ class HybridController(Controller):
             self._update_plans(state, model, limits, (stalled | self._pressing(state, out, limits))
                                & (err >= self.switch))
         handover = self.handover if getattr(model, "name", "") == "cosserat" else self.switch
-        moving = self._planned & (err >= handover) if self.replan else np.zeros(len(err), dtype=bool)
+        # a refinement handed over short of its plan's end that stalls there, or is not within half the
+        # switch after half its patience (the guard holds it before a fold the plan's straight line keeps
+        # off), goes on along the plan and is refined from its end
+        refining = self._planned & (err < handover) & ~self._resumed & ~self._leg
+        self._handed = np.where(refining, self._handed + 1, 0)
+        self._resumed |= refining & (stalled | ((self._handed > self.patience // 2) & (err >= 0.5 * self.switch)))
+        moving = (self._planned & ((err >= handover) | self._resumed | self._leg) if self.replan
+                  else np.zeros(len(err), dtype=bool))
         # a row that has followed a plan is refined from there on (the policy would press on again)
         near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled | (
             (self._tried & ~self._planned) | (self._planned & ~moving) if self.replan else False)
@@ -526,7 +543,12 @@ class HybridController(Controller):
         # there (to a twentieth of a step: measured joints carry noise): the refinement takes over, also
         # where the plant is not the model and the plan's tip is off the goal
         arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 0.05)
+        # at a two-leg plan's waypoint the second leg starts
+        leg = arrived & self._leg
+        self._plan[leg], self._leg[leg] = self._final[leg], False
+        arrived &= ~leg
         self._planned &= ~arrived
+        self._resumed &= ~arrived
         active = ReachConfig(active_joints=self.policy.active_joints).active_mask(limits.robot)
         if getattr(model, "name", "") == "cosserat":
             if limits.robot.has_base or not active.all():
@@ -552,7 +574,9 @@ class HybridController(Controller):
                                      self._table, margin=self.margin, candidates=self.candidates,
                                      ensemble=self._ensemble)
             # a plan is worth its detour only if it ends much nearer the goal than the tip is now
-            qg, ok = plan.q_goal, plan.ok & (plan.error < 0.5 * err[rows])
+            qg, ok = plan.via, plan.ok & (plan.error < 0.5 * err[rows])
+            self._final[rows[ok]] = plan.q_goal[ok]
+            self._leg[rows] = ok & np.any(plan.via != plan.q_goal, axis=1)
         else:
             rows = np.flatnonzero(want & ~self._tried)
             if rows.size == 0:
@@ -560,8 +584,10 @@ class HybridController(Controller):
             qg, e, _ = plan_joint_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
                                         active, rng=np.random.default_rng(len(rows)))
             ok = e < 0.5 * self.switch  # a plan that lands near the goal on the model
+            self._leg[rows] = False
         self._plan[rows[ok]] = qg[ok]
         self._planned[rows[ok]] = True
+        self._resumed[rows] = False
         self._tried[rows] = True
 
     def reset(self) -> None:
@@ -576,9 +602,10 @@ class GuardedController(Controller):
     policy_node sends on the rig. A step that would snap the tubes or end within `margin` of a snap is
     shortened (halved, or held); each row keeps its own equilibrium branch."""
 
-    def __init__(self, inner: Controller, margin: float = 0.1, ensemble: int = 1):
+    def __init__(self, inner: Controller, margin: float = 0.1, ensemble: int = 1, slide: bool = True):
         self.inner = inner
         self.margin = margin
+        self.slide = slide  # a move held in full is offered along the fold instead (StabilityGuard.slide)
         self.ensemble = ensemble  # plants the guard checks on (ctr_sim.stability_guard)
         self.name = f"{inner.name}+guard"
         self.env_config = inner.env_config
@@ -593,7 +620,17 @@ class GuardedController(Controller):
         if self._guard is None:
             self._guard = StabilityGuard(model.robot, self.margin, ensemble=self.ensemble)
         frac, _, _ = self._guard.fractions(state.q, state.q + dq)
-        return dq * frac[:, None]
+        out = dq * frac[:, None]
+        held = (frac == 0.0) & np.any(dq != 0.0, axis=1)
+        if self.slide and held.any():
+            # a held row asks for its move again next time: offer it the move's part along the fold instead
+            here = state.q + out
+            cmd = np.where(held[:, None], self._guard.slide(state.q, state.q + dq, held), here)
+            over = np.max(np.abs(cmd - state.q) / limits.step, axis=1, keepdims=True)
+            cmd = state.q + (cmd - state.q) / np.maximum(over, 1.0)  # within one step (a convex set)
+            frac2, _, _ = self._guard.fractions(here, cmd)
+            out[held] = (frac2[:, None] * (cmd - here))[held]
+        return out
 
     def reset(self) -> None:
         self.inner.reset()

@@ -9,7 +9,8 @@ moved to the nearest reachable point (`out_of_workspace: clamp`) or rejected (`r
 operator is told which. Stale joint_states or tip_pose stop the commanding until they return.
 Every command passes the stability guard (`stability_guard`, `stability_margin`): a step that would
 snap the tubes or come within the margin of a snap on the Cosserat model is shortened or held, and
-`/diagnostics` says so (keys stability, guard_limited).
+`/diagnostics` says so (keys stability, guard_limited). `stability_ensemble` K > 1 checks every move
+(and a hybrid's Cosserat plans) on K plants, the nominal tubes and K - 1 seeded ones ±20 % off.
 What the controller is given as the tip (`tip_input`, ctr_policy.tip_estimator): the model's tip at the
 newest joints plus a low-pass-filtered offset to the measured tip (`model_offset`, the default: a
 tracker's slower, older, noisier tip neither makes the loop act twice on one error nor chases its
@@ -36,7 +37,7 @@ from ctr_description.node_params import ParameterError, declare, model_parameter
 from ctr_description.node_runtime import run_node
 from ctr_description.ros_common import ERROR, OK, WARN, diagnostic_array, joint_state, status
 from ctr_sim.kinematics import MODELS
-from ctr_sim.stability_guard import StabilityGuard
+from ctr_sim.stability_guard import GuardResult, StabilityGuard
 from ctr_sim.workspace import Workspace
 
 from .closed_loop import MODES, Tracker, make_tracker_controller
@@ -262,12 +263,19 @@ class PolicyNode(Node):
         # the robot moves on the straight joint-space line from where it is (GRBL's G1, sim_node):
         # that line is checked, in sub-steps of at most the thesis step limits
         guarded = self.guard.check_path(self.q, res.command)
+        along = False
+        if guarded.fraction == 0.0 and np.any(res.command != self.q):
+            # held: the controller would ask for the same step again; offer its part along the fold
+            slid = self.guard.check_path(self.q, self.guard.slide(self.q, res.command)[0])
+            if slid.fraction > 0.0:
+                guarded, along = GuardResult(slid.command, 0.0, slid.stability, guarded.reason), True
         self.compute.append(res.compute_s + time.perf_counter() - t0)
         self.steps_on_target += 1
         if guarded.limited:
             self.limited_commands += 1
             if not self.notes:  # one note per diagnostics period is enough
-                kept = "held the robot" if guarded.fraction == 0 else f"kept {100 * guarded.fraction:.3g} % of the step"
+                kept = ("moved along the fold instead" if along else "held the robot" if guarded.fraction == 0
+                        else f"kept {100 * guarded.fraction:.3g} % of the step")
                 self.notes.append((WARN, f"stability guard: {guarded.reason}; {kept}"))
         self.publish_command(project(self.robot, guarded.command))  # feasible to round-off, like every command
 

@@ -13,6 +13,11 @@ near the goal (where several stable equilibria share a configuration, the tubes 
 another than the sampled one). On the rig (200 random
 start/goal pairs, 16 candidates) every pair had such a path; its goal tip lay 0.5 mm (median) from
 the goal, 25 steps (median) away: a refinement on the measured tip finishes from there.
+
+From some starts (tubes wound far round each other) every straight path near the goal folds or ends
+on another equilibrium (in ctr-eval's 200 seed-0 targets: one, whose best straight path ended 40 mm
+off). Those rows also try two legs per candidate, by way of the aligned tubes at the candidate's
+translations (`aligned_legs`), each leg checked from the branch the one before arrives on.
 """
 
 from __future__ import annotations
@@ -29,12 +34,15 @@ from ctr_sim.workspace import Workspace
 @dataclass(frozen=True)
 class StablePlan:
     """Per row: the joint goal (N, n_joints), its model tip's distance from the goal (N,) m, the control
-    steps to get there (N,), and whether a snap-free path was found (N,) bool (else q_goal = q)."""
+    steps to get there (N,), whether a snap-free path was found (N,) bool (else q_goal = q), and the
+    waypoint the path passes first (N, n_joints): q_goal for a straight path, the aligned tubes for a
+    two-leg one (`aligned_legs`)."""
 
     q_goal: np.ndarray
     error: np.ndarray
     steps: np.ndarray
     ok: np.ndarray
+    via: np.ndarray
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -59,15 +67,34 @@ def candidate_goals(table: Workspace, robot: Robot, q: np.ndarray, goal: np.ndar
     return cand, dist
 
 
+def aligned_legs(robot: Robot, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two-leg alternatives to the candidates cand (..., n_joints): a waypoint with the candidate's
+    translations and every tube turned as the stiffest (aligned tubes: a single equilibrium, whatever
+    the history), then the candidate with each rotation relative to the stiffest taken the short way
+    round from there, the path a cold solve's continuation follows. Where the straight path from the
+    tubes' branch folds, or its branch ends elsewhere, this one often does not."""
+    n = robot.n_tubes
+    rot = slice(robot.n_joints - n, robot.n_joints)
+    ref = int(np.argmax(robot.bending_stiffnesses))
+    a = cand[..., rot]
+    a_ref = a[..., ref:ref + 1]
+    end, via = cand.copy(), cand.copy()
+    end[..., rot] = a_ref + wrap(a - a_ref)
+    via[..., rot] = a_ref
+    return via, end
+
+
 def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, margin: float,
                  uz0: np.ndarray | None = None,
-                 params: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 params: dict[str, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Follow M straight joint-space paths q_from -> q_to (M, 2n) on the Cosserat model, each from its
     branch (uz0 (M, n); None: the equilibrium a cold solve finds at q_from), in sub-steps of at most
     `step`: per path, whether it stays on its branch with stability >= margin all the way, the least
     stability met, and the tip (M, 3) where the branch ends (at q_to there can be more than one stable
-    equilibrium: the one a cold solve finds need not be the one the tubes arrive at). params: tube
-    parameters per path (Cosserat.solve's, each (M, n)), e.g. one plant of an ensemble per path."""
+    equilibrium: the one a cold solve finds need not be the one the tubes arrive at), and its twist
+    there (M, n), to follow on from. params: tube parameters per path (Cosserat.solve's, each (M, n)),
+    e.g. one plant of an ensemble per path."""
     sub = np.maximum(np.ceil(np.max(np.abs(q_to - q_from) / step, axis=1)), 1.0)
     start = model.solve(q_from, initial_guess=uz0, n_points=None, params=params)
     uz, tip = start.uz0, start.position
@@ -85,18 +112,20 @@ def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, 
         ok[live[~good]] = False
         least[live] = np.minimum(least[live], s.stability)
         uz[live], tip[live] = s.uz0, s.position
-    return ok, least, tip
+    return ok, least, tip, uz
 
 
 def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray,
                       table: Workspace, margin: float = 0.1, candidates: int = 16,
-                      tolerance: float = 2e-3, ensemble: dict[str, np.ndarray] | None = None) -> StablePlan:
+                      tolerance: float = 2e-3, ensemble: dict[str, np.ndarray] | None = None,
+                      two_leg: bool = True) -> StablePlan:
     """Snap-free joint goals for tips `goal` (N, 3) from configurations q (N, n_joints) (see the module
     docstring); step: per-step limits (n_joints,), which count the steps and size the path checks;
     tolerance: how much farther from the goal than the nearest arrival a quicker path may end;
     ensemble: tube parameters of K plants (Cosserat.solve's keys, each (K, n), the first the nominal
     one, e.g. StabilityGuard's): a path must stay off the folds of all of them; it ends where the first
-    plant's branch ends."""
+    plant's branch ends. two_leg: where no straight path ends within `tolerance` of the goal, try the
+    candidates by way of the aligned tubes too (`aligned_legs`; robots with unbounded rotations)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     goal = np.atleast_2d(np.asarray(goal, dtype=float))
     N, nj = q.shape
@@ -109,10 +138,32 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     if K > 1:
         starts, ends = np.repeat(starts, K, axis=0), np.repeat(ends, K, axis=0)
         params = {k: np.tile(v, (N * candidates, 1)) for k, v in ensemble.items()}
-    ok, _, tip = follow_paths(model, starts, ends, step, margin, params=params)
+    ok, _, tip, _ = follow_paths(model, starts, ends, step, margin, params=params)
     ok = ok.reshape(N, candidates, K).all(axis=2)
     dist = np.linalg.norm(tip.reshape(N, candidates, K, 3)[:, :, 0] - goal[:, None], axis=2)
     steps = np.max(np.abs(cand - q[:, None]) / step, axis=2)
+    via = cand.copy()
+    # rows no straight path brings within `tolerance`: the candidates by way of the aligned tubes too
+    far = np.flatnonzero(np.min(np.where(ok, dist, np.inf), axis=1) > tolerance)
+    if two_leg and far.size and all(r is None for r in robot.limits.rotation):
+        v, e = aligned_legs(robot, cand[far])
+        start2 = np.repeat(q[far], candidates * K, axis=0)
+        v2, e2 = np.repeat(v.reshape(-1, nj), K, axis=0), np.repeat(e.reshape(-1, nj), K, axis=0)
+        p2 = None if params is None else {k: x[:len(start2)] for k, x in params.items()}
+        ok1, _, _, uz1 = follow_paths(model, start2, v2, step, margin, params=p2)
+        # on from the branch leg one arrives on (wound tubes can stay wound at aligned proximal rotations)
+        ok2, _, tip2, _ = follow_paths(model, v2, e2, step, margin, uz0=uz1, params=p2)
+        ok_v = (ok1 & ok2).reshape(len(far), candidates, K).all(axis=2)
+        dist_v = np.linalg.norm(tip2.reshape(len(far), candidates, K, 3)[:, :, 0] - goal[far, None], axis=2)
+        steps_v = (np.max(np.abs(v - q[far, None]) / step, axis=2) + np.max(np.abs(e - v) / step, axis=2))
+        cand, via = np.concatenate([cand, cand], axis=1), np.concatenate([via, via], axis=1)
+        cand[far, candidates:], via[far, candidates:] = e, v
+        ok = np.concatenate([ok, np.zeros_like(ok)], axis=1)
+        ok[far, candidates:] = ok_v
+        dist = np.concatenate([dist, np.full_like(dist, np.inf)], axis=1)
+        dist[far, candidates:] = dist_v
+        steps = np.concatenate([steps, steps], axis=1)
+        steps[far, candidates:] = steps_v
     # the fewest steps among the paths that arrive near the goal (within the nearest arrival + tolerance)
     near = ok & (dist <= np.min(np.where(ok, dist, np.inf), axis=1, keepdims=True) + tolerance)
     cost = np.where(near, steps, np.inf)
@@ -120,4 +171,5 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     rows = np.arange(N)
     found = ok.any(axis=1)
     q_goal = np.where(found[:, None], cand[rows, best], q)
-    return StablePlan(q_goal, np.where(found, dist[rows, best], np.inf), np.where(found, steps[rows, best], 0.0), found)
+    return StablePlan(q_goal, np.where(found, dist[rows, best], np.inf), np.where(found, steps[rows, best], 0.0),
+                      found, np.where(found[:, None], via[rows, best], q))

@@ -81,6 +81,7 @@ class StabilityGuard:
         if not 0.0 <= spread < 1.0:
             raise ValueError(f"spread must be in [0, 1), got {spread!r}")
         # a base (seed 000's RCM) moves the tubes rigidly: only their own joints [beta, alpha] can snap
+        self.robot = robot
         self.nb = robot.n_base_joints
         tubes = robot.distal()
         self.model = Cosserat(tubes, warm_start=False) if enabled else None
@@ -166,6 +167,49 @@ class StabilityGuard:
                 return GuardResult(res.command, min(total, 1.0), res.stability, res.reason)
             q = res.command
         return GuardResult(q_to.copy(), 1.0, self.stability)
+
+    def slide(self, q_from: np.ndarray, q_cmd: np.ndarray, which: np.ndarray | None = None,
+              max_translation: float = 1e-3, max_rotation: float = np.radians(5.0)) -> np.ndarray:
+        """q_cmd (N, 2n) with the part of each move that lowers the stability measure taken out, and a
+        tenth more (away from the fold), no longer than asked (in the units below) and within the joint
+        constraints: a move for a row the guard holds
+        at its margin (a controller that asks for the same step again would be held for good), to be
+        checked like any other. The measure's gradient is taken at q_from on the row's branch (its last
+        accepted command; the ensemble member nearest its fold), by forward differences, in units of
+        max_translation / max_rotation. Rows not in `which` (N,) bool, or without a branch, are returned
+        as given. Changes no branch."""
+        q_from = np.atleast_2d(np.asarray(q_from, dtype=float))
+        out = np.atleast_2d(np.asarray(q_cmd, dtype=float)).copy()
+        N, K = q_from.shape[0], self.members
+        if self.model is None or self.uz0 is None or len(self.uz0) != N * K:
+            return out
+        want = np.ones(N, dtype=bool) if which is None else np.asarray(which, dtype=bool)
+        idx = np.flatnonzero(want & self._known.reshape(N, K).all(axis=1))
+        if idx.size == 0:
+            return out
+        n = self.model.n_tubes
+        scale = np.r_[np.full(n, max_translation), np.full(n, max_rotation)]
+        h = 2e-3 * scale  # near a fold the branch ends within a tenth of a step: difference well inside it
+        m, J = idx.size, 2 * n
+        probe = np.repeat(q_from[idx], J, axis=0).reshape(m, J, -1)
+        probe[:, np.arange(J), self.nb + np.arange(J)] += h
+        rows = (idx[:, None, None] * K + np.arange(K)[None, None]).repeat(J, axis=1)  # (m, J, K)
+        sol = self._solve(np.repeat(probe.reshape(m * J, -1), K, axis=0), rows.ravel(), self.uz0[rows.ravel()])
+        s0 = self.last_stability.reshape(N, K)[idx]
+        k = np.argmin(s0, axis=1)
+        s1 = sol.stability.reshape(m, J, K)[np.arange(m), :, k]
+        fine = (sol.converged & sol.followed).reshape(m, J, K).all(axis=(1, 2))
+        g = (s1 - s0[np.arange(m), k][:, None]) / h * scale  # per unit of scaled move
+        d = (out[idx] - q_from[idx])[:, self.nb:] / scale
+        dot = np.einsum("ij,ij->i", g, d)
+        gg = np.maximum(np.einsum("ij,ij->i", g, g), 1e-300)
+        cut = np.where(fine & (dot < 0.0), 1.1 * dot / gg, 0.0)
+        asked = np.max(np.abs(d), axis=1)
+        d = d - cut[:, None] * g
+        d *= np.minimum(1.0, asked / np.maximum(np.max(np.abs(d), axis=1), 1e-300))[:, None]  # no longer than asked
+        out[idx, self.nb:] = q_from[idx, self.nb:] + d * scale
+        out[idx[~fine]] = q_from[idx[~fine]]
+        return constraints.project(self.robot, out)
 
     def check(self, q_from: np.ndarray, q_cmd: np.ndarray) -> GuardResult:
         """The command to send instead of q_cmd when moving from q_from (both feasible, (2n,))."""
