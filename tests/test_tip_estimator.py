@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from ctr_description import constraints, load_robot
+from ctr_policy.control_state import ControlLimits, ControlState
+from ctr_policy.controllers import Controller, ModelOffsetController
 from ctr_policy.tip_estimator import TIP_INPUTS, JointHistory, OffsetFilter, TipInput
 from ctr_sim.joint_motion import step_toward
 from ctr_sim.kinematics import ConstantCurvature
@@ -141,3 +143,41 @@ def test_model_offset_reset_takes_the_newest_sample():
     assert inp.control_input().tip[0] < 1.1e-3
     inp.reset()
     assert np.allclose(inp.control_input().tip, [2e-3, 0.0, 0.0])
+
+
+def test_offset_filter_keeps_one_offset_per_row_of_a_batch_and_resets_a_jumping_row_alone():
+    f = OffsetFilter(time_constant=0.1)
+    rng = np.random.default_rng(5)
+    true = np.array([[1e-3, 0.0, 0.0], [0.0, -2e-3, 0.0]])
+    for k in range(200):
+        off = f.update(0.01 * k, true + rng.normal(0.0, 2.5e-4, true.shape))
+    assert off.shape == (2, 3) and np.max(np.abs(off - true)) < 1.2e-4  # noise averaged per row
+    jumped = true.copy()
+    jumped[1] += [0.03, 0.0, 0.0]  # a snap on row 1
+    off = f.update(2.01, jumped)
+    np.testing.assert_allclose(off[1], jumped[1])
+    assert np.linalg.norm(off[0] - true[0]) < 2e-4  # row 0 keeps its filtered offset
+
+
+def test_model_offset_controller_hands_its_inner_controller_the_model_tip_plus_the_filtered_offset():
+    class Recorder(Controller):
+        def delta(self, state, model, limits):
+            self.seen = state.tip.copy()
+            return np.zeros_like(state.q)
+
+    model = ConstantCurvature(RIG)
+    rng = np.random.default_rng(9)
+    q = constraints.sample(RIG, 3, rng)
+    offset = np.array([5e-4, -3e-4, 2e-4])
+    inner = Recorder()
+    ctrl = ModelOffsetController(inner, time_constant=0.2)
+    limits = ControlLimits(RIG, np.r_[np.full(3, 1e-3), np.full(3, np.radians(5.0))])
+    true = model.tip_position(q) + offset
+    for _ in range(300):
+        ctrl.delta(ControlState(q, true + rng.normal(0.0, 2.5e-4, (3, 3)), true), model, limits)
+    raw = np.abs(rng.normal(0.0, 2.5e-4, 20000)).mean()
+    assert np.abs(inner.seen - true).mean() < 0.3 * raw  # the tracker's noise, averaged away
+    ctrl.reset()
+    tip = true + 1e-4
+    ctrl.delta(ControlState(q, tip, true), model, limits)
+    np.testing.assert_allclose(inner.seen, tip)  # after a reset the first sample sets the offset

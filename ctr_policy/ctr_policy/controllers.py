@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -635,6 +636,38 @@ class GuardedController(Controller):
     def reset(self) -> None:
         self.inner.reset()
         self._guard = None
+
+
+class ModelOffsetController(Controller):
+    """Another controller acting on policy_node's default tip input (`tip_input: model_offset`,
+    ctr_policy.tip_estimator), batched: the model's tip at the measured joints plus a low-pass-filtered
+    offset to the measured tip, so that a noisy tracker's noise is averaged over `time_constant` seconds
+    instead of chased. One call is one control period (`period`, s: policy_node's 100 Hz)."""
+
+    def __init__(self, inner: Controller, time_constant: float = 0.2, period: float = 0.01):
+        from .tip_estimator import OffsetFilter
+
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be > 0, got {period!r}")
+        self.inner = inner
+        self.filter = OffsetFilter(time_constant)
+        self.period = float(period)
+        self.name = inner.name
+        self.env_config = inner.env_config
+        self.obs_tolerance = inner.obs_tolerance
+        self.constrained = inner.constrained
+        self._t = 0.0
+
+    def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
+        predicted = model.tip_position(state.q)
+        self._t += self.period
+        offset = self.filter.update(self._t, state.tip - predicted)
+        return self.inner.delta(replace(state, tip=predicted + offset), model, limits)
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.filter.reset()
+        self._t = 0.0
 
 
 def make_controller(name: str, policy: str | Path | None = None) -> Controller:

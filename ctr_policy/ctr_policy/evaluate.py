@@ -15,7 +15,7 @@ from ctr_sim.kinematics import MODELS
 from ctr_sim.plant import PlantSpec
 
 from . import protocols
-from .controllers import SHIPPED_POLICY, GuardedController, HybridController, make_controller
+from .controllers import SHIPPED_POLICY, GuardedController, HybridController, ModelOffsetController, make_controller
 
 CONTROLLERS = ("policy", "jacobian", "dls", "dls_feedback", "hybrid")
 PROTOCOLS = ("targeting", "path", "precision")
@@ -24,7 +24,7 @@ PROTOCOLS = ("targeting", "path", "precision")
 def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
              seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
              max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None,
-             guard_ensemble: int = 1) -> dict[str, Any]:
+             guard_ensemble: int = 1, tip_input: str = "latest", tip_time_constant: float = 0.2) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: the controllers' kinematic model (e.g. 'cosserat') instead of the one the policy was trained on;
@@ -32,13 +32,17 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
     max_steps: step limit of a targeting episode ([Thesis]: 50).
     guard: every controller's steps go through the stability guard with this margin (as policy_node's do);
     guard_ensemble: plants it checks on (1: the nominal model; K: and K - 1 with tubes ±20 %).
+    tip_input: what the controllers take as the tip: 'latest' (the measurement) or 'model_offset'
+    (policy_node's default: the model's tip plus the measured offset low-passed over tip_time_constant s,
+    one step being one 100 Hz control period).
     """
     from tqdm import tqdm
 
     results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
                                "model": model or "as trained", "targeting_max_steps": max_steps,
                                "plant": vars(plant) if plant else "as the model", "stability_guard": guard,
-                               "guard_ensemble": guard_ensemble, "controllers": {}}
+                               "guard_ensemble": guard_ensemble, "tip_input": tip_input,
+                               "tip_time_constant_s": tip_time_constant, "controllers": {}}
     env = {"model": model} if model else None
     raw: dict[str, Any] = {}
     jobs = [(c, p) for c in controllers for p in protocol_names]
@@ -46,6 +50,8 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
         ctrl = make_controller(cname, policy)
         if isinstance(ctrl, HybridController):
             ctrl.ensemble = guard_ensemble  # its Cosserat plans keep off the same plants' folds
+        if tip_input == "model_offset":
+            ctrl = ModelOffsetController(ctrl, tip_time_constant)
         if guard is not None:
             ctrl = GuardedController(ctrl, guard, ensemble=guard_ensemble)
         t0 = time.perf_counter()
@@ -189,6 +195,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--guard-ensemble", type=int, default=1, metavar="K",
                     help="the guard checks every step on K plants: the nominal one and K - 1 with tubes ±20 %% "
                          "(robust to parameter error; default 1)")
+    ap.add_argument("--tip-input", choices=("latest", "model_offset"), default="latest",
+                    help="the tip the controllers act on: the measurement, or policy_node's default model_offset "
+                         "(the model's tip plus the low-passed measured offset)")
+    ap.add_argument("--tip-time-constant", type=float, default=0.2,
+                    help="model_offset: the offset's low-pass time constant (s; a step is 10 ms, policy_node's rate)")
     args = ap.parse_args(argv)
     import torch
 
@@ -207,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--guard must be a margin >= 0, got {args.guard}")
     if args.guard_ensemble < 1:
         ap.error(f"--guard-ensemble must be >= 1, got {args.guard_ensemble}")
+    if not (np.isfinite(args.tip_time_constant) and args.tip_time_constant >= 0):
+        ap.error(f"--tip-time-constant must be a finite number of seconds >= 0, got {args.tip_time_constant}")
     plant = PlantSpec(args.plant_model, args.perturb, args.perturb_seed, args.tip_noise, args.translation_noise,
                       args.rotation_noise, args.latency)
     try:
@@ -215,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(exc))
     out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model,
                    max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard,
-                   guard_ensemble=args.guard_ensemble)
+                   guard_ensemble=args.guard_ensemble, tip_input=args.tip_input,
+                   tip_time_constant=args.tip_time_constant)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -71,7 +71,8 @@ class OffsetFilter:
     """First-order low-pass of the offset measured - predicted tip, per sample: o += a (r - o), a = 1 - exp(-dt/tau).
 
     The first sample (and one whose residual is more than `reset_distance` from the filtered offset:
-    a snap, a re-registration) sets the offset at once.
+    a snap, a re-registration) sets the offset at once. Residuals (3,) or a batch (N, 3), one offset
+    per row (ctr-eval's batched plants; a row that jumps is reset alone).
     """
 
     def __init__(self, time_constant: float, reset_distance: float = 0.01):
@@ -85,14 +86,14 @@ class OffsetFilter:
         self._t = 0.0
 
     def update(self, t: float, residual: np.ndarray) -> np.ndarray:
-        """Fold in the residual (3,) of a sample taken at time t (s); the new offset."""
+        """Fold in the residual (3,) or (N, 3) of a sample taken at time t (s); the new offset."""
         residual = np.asarray(residual, dtype=float)
-        if (self.offset is None or self.time_constant == 0
-                or np.linalg.norm(residual - self.offset) > self.reset_distance):
+        if self.offset is None or self.offset.shape != residual.shape or self.time_constant == 0:
             self.offset = residual.copy()
         else:
             a = 1.0 - np.exp(-max(t - self._t, 0.0) / self.time_constant)
-            self.offset = self.offset + a * (residual - self.offset)
+            jump = np.linalg.norm(residual - self.offset, axis=-1, keepdims=True) > self.reset_distance
+            self.offset = np.where(jump, residual, self.offset + a * (residual - self.offset))
         self._t = float(t)
         return self.offset.copy()
 
