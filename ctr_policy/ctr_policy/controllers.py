@@ -601,7 +601,8 @@ class HybridController(Controller):
 class GuardedController(Controller):
     """Another controller's steps through the stability guard (ctr_sim.stability_guard), batched: what
     policy_node sends on the rig. A step that would snap the tubes or end within `margin` of a snap is
-    shortened (halved, or held); each row keeps its own equilibrium branch."""
+    shortened (halved, or held; a held one is offered along the fold instead, `slide`); each row keeps
+    its own equilibrium branch."""
 
     def __init__(self, inner: Controller, margin: float = 0.1, ensemble: int = 1, slide: bool = True):
         self.inner = inner
