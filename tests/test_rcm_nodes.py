@@ -35,14 +35,17 @@ def test_sim_node_moves_the_base_and_reports_the_tip_in_rcm(ros):
     q0 = probe.q()
     np.testing.assert_allclose(q0, C.project(R3, R3.home_configuration))
     target = q0.copy()
-    target[:4] = [0.2, -0.1, 1.0, 0.025]  # 0.4 s of tilt at 0.5 rad/s, 5 mm of insertion at 10 mm/s
+    target[:4] = [0.2, -0.1, 1.0, 0.025]  # 0.4 s of tilt at 0.5 rad/s, 1 s of roll at 1 rad/s, 5 mm of insertion
     probe.states.clear()
     probe.command(NAMES[::-1], target[::-1])  # by name, in any order
     assert ros.wait_for(lambda: probe.states and np.allclose(probe.q(), target, atol=1e-12), timeout=5)
     vel = np.array([[s.velocity[list(s.name).index(n)] for n in NAMES] for s in probe.states])
+    # one straight joint-space line, as the rig's GRBL board moves a G1 (ctr_sim.joint_motion): the slowest
+    # joint (1 rad at 1 rad/s) runs at its speed limit and sets the time, the insertion takes 1 s for its 5 mm
     moving = vel[np.abs(vel[:, 3]) > 0, 3]
-    np.testing.assert_allclose(moving[:-1], 0.01, rtol=1e-9)  # insertion at its own speed limit
-    assert abs(len(moving) - 50) <= 1
+    np.testing.assert_allclose(moving[:-1], 0.005, rtol=1e-9)
+    np.testing.assert_allclose(vel[np.abs(vel[:, 3]) > 0, 2][:-1], 1.0, rtol=1e-9)
+    assert abs(len(moving) - 100) <= 1
     time.sleep(0.15)
     tip = probe.tips[-1]
     assert tip.header.frame_id == "rcm"

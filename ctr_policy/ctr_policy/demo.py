@@ -56,7 +56,10 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
             pub.publish(msg)
             last = time.monotonic()
         ex.spin_once(timeout_sec=0.005)
-        if pol.state == "reached" and pol.target is not None and np.linalg.norm(pol.target - point) < 1e-9:
+        # reached *this* point: the state of a tick that acted on it (until the next tick the state is
+        # still the previous path's "reached")
+        acted = getattr(pol, "acted_target", None)
+        if pol.state == "reached" and acted is not None and np.linalg.norm(acted - point) < 1e-9:
             break
     return time.monotonic() - t0
 
