@@ -627,9 +627,10 @@ class GuardedController(Controller):
         if self.slide and held.any():
             # a held row asks for its move again next time: offer it the move's part along the fold instead
             here = state.q + out
+            from .ik_planner import toward
+
             cmd = np.where(held[:, None], self._guard.slide(state.q, state.q + dq, held), here)
-            over = np.max(np.abs(cmd - state.q) / limits.step, axis=1, keepdims=True)
-            cmd = state.q + (cmd - state.q) / np.maximum(over, 1.0)  # within one step (a convex set)
+            cmd = state.q + toward(state.q, cmd, limits.step)  # within one step (a convex set: still feasible)
             frac2, _, _ = self._guard.fractions(here, cmd)
             out[held] = (frac2[:, None] * (cmd - here))[held]
         return out

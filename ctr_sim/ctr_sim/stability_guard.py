@@ -172,12 +172,11 @@ class StabilityGuard:
               max_translation: float = 1e-3, max_rotation: float = np.radians(5.0)) -> np.ndarray:
         """q_cmd (N, 2n) with the part of each move that lowers the stability measure taken out, and a
         tenth more (away from the fold), no longer than asked (in the units below) and within the joint
-        constraints: a move for a row the guard holds
-        at its margin (a controller that asks for the same step again would be held for good), to be
-        checked like any other. The measure's gradient is taken at q_from on the row's branch (its last
-        accepted command; the ensemble member nearest its fold), by forward differences, in units of
-        max_translation / max_rotation. Rows not in `which` (N,) bool, or without a branch, are returned
-        as given. Changes no branch."""
+        constraints: a move for a row the guard holds at its margin (a controller that asks for the same
+        step again would be held for good), to be checked like any other. The measure's gradient is
+        taken at q_from on the row's branch (its last accepted command; the ensemble member nearest its
+        fold), by forward differences, in units of max_translation / max_rotation. Rows not in `which`
+        (N,) bool, or without a branch, are returned as given. Changes no branch."""
         q_from = np.atleast_2d(np.asarray(q_from, dtype=float))
         out = np.atleast_2d(np.asarray(q_cmd, dtype=float)).copy()
         N, K = q_from.shape[0], self.members
