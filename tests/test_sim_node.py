@@ -78,10 +78,10 @@ def test_bad_commands_are_reported_and_survived(ros, sim):
     nan[2] = np.nan
     probe.command(names, nan)
     assert ros.wait_for(lambda: node.counts["rejected"] == 3, timeout=5)
-    text = probe.diag_text()
-    assert "unknown joint names ['tube9_translation']" in text
-    assert "missing joints ['tube3_rotation']" in text
-    assert "non-finite values for ['tube3_translation']" in text
+    notes = ("unknown joint names ['tube9_translation']", "missing joints ['tube3_rotation']",
+             "non-finite values for ['tube3_translation']")
+    # the third rejection is counted before its /diagnostics message arrives (a loaded CI run read it too soon)
+    assert ros.wait_for(lambda: all(n in probe.diag_text() for n in notes), timeout=5), probe.diag_text()
     np.testing.assert_array_equal(probe.q(), q0)  # nothing moved
     # infeasible: projected onto the feasible set and followed
     bad = q0.copy()
