@@ -84,6 +84,12 @@ class RosHarness:
         self.executor.add_node(node)
         return node
 
+    def remove(self, node) -> None:
+        """Take `node` off the executor and destroy it now (its publishers, latched ones too, go with it)."""
+        self.executor.remove_node(node)
+        self._nodes.remove(node)
+        node.destroy_node()
+
     def node(self, name: str):
         """A plain helper node in this context."""
         from rclpy.node import Node

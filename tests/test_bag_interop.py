@@ -128,6 +128,9 @@ def _offered(probe, topic: str):
 def _replay(ros, bag: Path) -> tuple[dict, dict, list[float]]:
     """Play `bag` to one subscriber per profile; (received per topic, offered QoS per topic, interval errors ms)."""
     probe = ros.node(f"probe_{time.monotonic_ns()}")
+    # a previous attempt's player may outlive its destroy_node() by one executor wait; its latched
+    # publisher would replay its history to this probe, so wait until the graph shows it gone
+    assert ros.wait_for(lambda: all(_offered(probe, t) is None for t in TOPICS), timeout=10)
     got: dict[str, list[tuple[int, str]]] = {t: [] for t in TOPICS}
     for t in TOPICS:
         probe.create_subscription(String, t, lambda m, t=t: got[t].append((time.monotonic_ns(), m.data)),
@@ -144,6 +147,8 @@ def _replay(ros, bag: Path) -> tuple[dict, dict, list[float]]:
         got_t = np.array([r[0] for r in recv], dtype=np.int64)
         rec_t = np.array([TIMES[i] for _, i in recv], dtype=np.int64)
         errors = (np.diff(got_t) - np.diff(rec_t)) * 1e-6
+    ros.remove(player)
+    ros.remove(probe)
     return got, offered, list(errors)
 
 
@@ -169,11 +174,11 @@ def test_rosbag2_versions_replay_every_message_with_recorded_qos_and_timing(ros,
         abs_err = np.abs(errors)
         med, p90, worst = np.median(abs_err), np.percentile(abs_err, 90), abs_err.max()
         print(f"{variant} attempt {attempt}: {N} msgs, interval error |median| {med:.3f} ms, "
-              f"p95 {p90:.3f} ms, max {worst:.3f} ms")
+              f"p90 {p90:.3f} ms, max {worst:.3f} ms")
         if med < 1.0 and p90 < 2.0:
             break
     else:
-        pytest.fail(f"{variant}: replay intervals off the recorded ones: median {med:.2f} ms, p95 {p90:.2f} ms")
+        pytest.fail(f"{variant}: replay intervals off the recorded ones: median {med:.2f} ms, p90 {p90:.2f} ms")
 
 
 # --- malformed metadata --------------------------------------------------------------------
