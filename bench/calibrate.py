@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 
 from ctr_description import load_robot
-from ctr_hw_bridge import calibration as cal
 from ctr_hw_bridge.calibration_session import calibration_poses, samples_from_bag, synthetic_session, write_bag
+from ctr_sim import calibration as cal
 from ctr_sim.plant import perturbed_robot
 
 

@@ -13,9 +13,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ctr_description import constraints, load_robot
-from ctr_hw_bridge import calibration as cal
 from ctr_hw_bridge.calibrate_cli import main as calibrate_main
 from ctr_hw_bridge.calibration_session import calibration_poses, synthetic_session, write_bag
+from ctr_sim import calibration as cal
 from ctr_sim.kinematics import ConstantCurvature
 from ctr_sim.plant import perturbed_robot
 

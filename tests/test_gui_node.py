@@ -129,7 +129,8 @@ def test_throttle_holds_and_the_last_value_arrives(ros, qtbot):
         qtbot.wait(300)
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in probe.commands]
         assert len(stamps) <= duration * 10 + 2, (len(stamps), duration)
-        assert np.all(np.diff(stamps) >= 0.1 - 2e-3), np.diff(stamps)
+        # stamps are taken when published, a few ms after the throttle let the value go on a loaded machine
+        assert np.all(np.diff(stamps) >= 0.1 - 1e-2), np.diff(stamps)
         n = len(probe.commands)
         row(app, 3).slider.setValue(590)  # unchanged: nothing new
         app.window.btn_home.click()

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from ctr_description import RobotDescriptionError, load_robot
 from ctr_description.node_params import DEFAULT_MODEL
+from ctr_sim import calibration as cal
 from ctr_sim.kinematics import MODELS
 
-from . import calibration as cal
 from .calibration_session import samples_from_bag
 
 

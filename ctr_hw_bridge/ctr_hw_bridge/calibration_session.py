@@ -18,9 +18,8 @@ import numpy as np
 
 from ctr_description import Robot, constraints
 from ctr_description.joints import JointInputError, q_from_named
+from ctr_sim.calibration import CalibrationError, Samples, still_samples
 from ctr_sim.kinematics import make_model
-
-from .calibration import CalibrationError, Samples, still_samples
 
 JS, PS = "sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped"
 

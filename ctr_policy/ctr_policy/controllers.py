@@ -89,6 +89,10 @@ class Controller:
     def reset(self) -> None:
         """Forget what earlier calls taught (controllers with memory); a no-op for the memoryless."""
 
+    def recalibrated(self) -> None:
+        """The model's tubes were refitted (ctr_policy.online_calibration): drop what was planned on the
+        old ones; a no-op for controllers that plan nothing ahead."""
+
 
 def controller_config(ctrl: Controller, robot: str | Robot | None = None, model: str | None = None,
                       **overrides) -> ReachConfig:
@@ -597,6 +601,11 @@ class HybridController(Controller):
         self._plan = None
         self._press = np.zeros(0, dtype=np.int64)
 
+    def recalibrated(self) -> None:
+        """Plans were made on the old tubes (and may end centimetres off, or cross the plant's folds):
+        every row still far from its goal plans again on the new ones."""
+        self._planned[:] = self._tried[:] = self._resumed[:] = self._leg[:] = False
+
 
 class GuardedController(Controller):
     """Another controller's steps through the stability guard (ctr_sim.stability_guard), batched: what
@@ -621,6 +630,8 @@ class GuardedController(Controller):
         dq = self.inner.delta(state, model, limits)
         if self._guard is None:
             self._guard = StabilityGuard(model.robot, self.margin, ensemble=self.ensemble)
+        elif self._guard.robot is not model.robot:  # recalibrated tubes: each row stays on its branch
+            self._guard = self._guard.rebased(model.robot, state.q)
         frac, _, _ = self._guard.fractions(state.q, state.q + dq)
         out = dq * frac[:, None]
         held = (frac == 0.0) & np.any(dq != 0.0, axis=1)
@@ -638,6 +649,9 @@ class GuardedController(Controller):
     def reset(self) -> None:
         self.inner.reset()
         self._guard = None
+
+    def recalibrated(self) -> None:
+        self.inner.recalibrated()  # the guard rebases itself on the new model's tubes
 
 
 class ModelOffsetController(Controller):
@@ -670,6 +684,10 @@ class ModelOffsetController(Controller):
         self.inner.reset()
         self.filter.reset()
         self._t = 0.0
+
+    def recalibrated(self) -> None:
+        self.inner.recalibrated()
+        self.filter.reset()  # the model's tip moved: the old offset would be filtered in as a jump
 
 
 def make_controller(name: str, policy: str | Path | None = None) -> Controller:

@@ -24,7 +24,8 @@ PROTOCOLS = ("targeting", "path", "precision")
 def evaluate(controllers: list[str], protocol_names: list[str], policy: str | None = None, targets: int = 500,
              seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
              max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None,
-             guard_ensemble: int = 1, tip_input: str = "latest", tip_time_constant: float = 0.2) -> dict[str, Any]:
+             guard_ensemble: int = 1, tip_input: str = "latest", tip_time_constant: float = 0.2,
+             calibrate_online: int | None = None) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: the controllers' kinematic model (e.g. 'cosserat') instead of the one the policy was trained on;
@@ -35,6 +36,8 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
     tip_input: what the controllers take as the tip: 'latest' (the measurement) or 'model_offset'
     (policy_node's default: the model's tip plus the measured offset low-passed over tip_time_constant s,
     one step being one 100 Hz control period).
+    calibrate_online: the controllers' tubes are fitted to the motion they observe, first after this
+    many steps (ctr_policy.online_calibration); None: they keep the nominal description.
     """
     from tqdm import tqdm
 
@@ -42,7 +45,8 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
                                "model": model or "as trained", "targeting_max_steps": max_steps,
                                "plant": vars(plant) if plant else "as the model", "stability_guard": guard,
                                "guard_ensemble": guard_ensemble, "tip_input": tip_input,
-                               "tip_time_constant_s": tip_time_constant, "controllers": {}}
+                               "tip_time_constant_s": tip_time_constant, "calibrate_online": calibrate_online,
+                               "controllers": {}}
     env = {"model": model} if model else None
     raw: dict[str, Any] = {}
     jobs = [(c, p) for c in controllers for p in protocol_names]
@@ -54,6 +58,10 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
             ctrl = ModelOffsetController(ctrl, tip_time_constant)
         if guard is not None:
             ctrl = GuardedController(ctrl, guard, ensemble=guard_ensemble)
+        if calibrate_online is not None:
+            from .online_calibration import CalibratingController
+
+            ctrl = CalibratingController(ctrl, first_fit=calibrate_online)
         t0 = time.perf_counter()
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
@@ -74,6 +82,8 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
             m = [entry["path"][k]["mean_error_mm"] for k in ("line", "circle")]
             entry["path"]["mean_error_mm"] = float(np.mean(m))
         entry.setdefault("wall_s", {})[pname] = time.perf_counter() - t0
+        if calibrate_online is not None:
+            entry.setdefault("online_calibration", {})[pname] = [vars(f) for f in ctrl.reports]
     return {"results": results, "raw": raw}
 
 
@@ -85,7 +95,7 @@ def markdown(results: dict[str, Any]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     for c, protos in results["controllers"].items():
         for p, m in protos.items():
-            if p == "wall_s":
+            if p in ("wall_s", "online_calibration"):
                 continue
             rows = [(p, m)] if p != "path" else [(f"path/{k}", m[k]) for k in ("line", "circle")]
             for name, mm in rows:
@@ -200,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(the model's tip plus the low-passed measured offset)")
     ap.add_argument("--tip-time-constant", type=float, default=0.2,
                     help="model_offset: the offset's low-pass time constant (s; a step is 10 ms, policy_node's rate)")
+    ap.add_argument("--calibrate-online", type=int, metavar="STEPS",
+                    help="fit the controllers' tubes to the motion they observe, first after STEPS steps "
+                         "(then every 30, three fits at most; the joint constraints stay)")
     args = ap.parse_args(argv)
     import torch
 
@@ -220,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--guard-ensemble must be >= 1, got {args.guard_ensemble}")
     if not (np.isfinite(args.tip_time_constant) and args.tip_time_constant >= 0):
         ap.error(f"--tip-time-constant must be a finite number of seconds >= 0, got {args.tip_time_constant}")
+    if args.calibrate_online is not None and args.calibrate_online < 1:
+        ap.error(f"--calibrate-online must be >= 1 step, got {args.calibrate_online}")
     plant = PlantSpec(args.plant_model, args.perturb, args.perturb_seed, args.tip_noise, args.translation_noise,
                       args.rotation_noise, args.latency)
     try:
@@ -229,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model,
                    max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard,
                    guard_ensemble=args.guard_ensemble, tip_input=args.tip_input,
-                   tip_time_constant=args.tip_time_constant)
+                   tip_time_constant=args.tip_time_constant, calibrate_online=args.calibrate_online)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -89,6 +89,7 @@ class StabilityGuard:
         self.tries = int(tries)
         self.members = int(ensemble)
         self.spread = float(spread)
+        self.seed = int(seed)
         self._params = ensemble_params(tubes, self.members, spread, seed)
         self.reset()
         if self.model is not None:
@@ -119,6 +120,25 @@ class StabilityGuard:
             q = np.asarray(q, dtype=float)[None]
             self._start(q, 1)
             self._cold(q)
+
+    def rebased(self, robot: Robot, q: np.ndarray) -> StabilityGuard:
+        """This guard's settings on other tubes (a recalibrated description), each row at q (N, 2n) on the
+        branch nearest the one it is on here (Newton from its twist): a cold start could pick another."""
+        new = StabilityGuard(robot, self.margin, self.tries, self.model is not None, self.members, self.spread,
+                             self.seed)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        N = len(q)
+        if new.model is None or self.uz0 is None or len(self.uz0) != N * self.members:
+            return new
+        new._start(q, N)
+        rows = np.flatnonzero(self._known)
+        if rows.size:
+            sol = new._solve(q[rows // self.members], rows, self.uz0[rows])
+            ok = rows[sol.converged]
+            c = sol.converged
+            new.uz0[ok], new.tip[ok], new.last_stability[ok] = sol.uz0[c], sol.position[c], sol.stability[c]
+            new._known[ok] = True
+        return new
 
     def _solve(self, q: np.ndarray, rows: np.ndarray, guess: np.ndarray | None):
         """Solve the tubes' configurations q (m, 2n + base) for ensemble rows `rows` (m,) (row = N index x K

@@ -1,0 +1,212 @@
+"""Online calibration: the controller's model fitted to the motion it observes, while it controls.
+
+Every controller here keeps the nominal robot description, and on a plant whose tubes differ (the
+real rig: precurvature, curved length and moduli off by up to 20 %) a model-based plan ends
+centimetres off and the model's folds are not the plant's. `OnlineCalibration` collects the
+(measured joints, measured tip) pairs the controller is given, and fits the tube parameters to them
+with the model fit of ``ctr-calibrate`` (ctr_sim.calibration: bounded trust-region least squares,
+whole samples held out to test it), with a robust loss so that samples on another equilibrium branch
+than the model's (a snapped plant) do not pull the fit. `CalibratingController` wraps any controller
+and hands it a model of the calibrated tubes once a fit predicts the held-out samples better than
+the nominal model by `min_gain`; the joint constraints never change (no home offset is fitted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ctr_description import Robot
+from ctr_sim.calibration import CalibrationError, Result, Samples, calibrate
+from ctr_sim.kinematics import KinematicModel, make_model
+
+from .control_state import ControlLimits, ControlState
+from .controllers import Controller
+
+# what a tube set differs in from its datasheet (ctr_sim.plant.PERTURBED_FIELDS); the home offsets are
+# the joint constraints' reference and are calibrated on the rig with ctr-calibrate, not while moving
+ONLINE_GROUPS = ("precurvature", "curved_length", "stiffness_ratio")
+INLIER = 3.0  # f_scales: a sample this far off the robust fit is on another branch (or an outlier)
+
+
+@dataclass
+class FitReport:
+    """One online fit: on which plant (resets before it), when, on how many samples, the held-out median
+    error of the nominal and the fitted tubes (m), and whether the fit was adopted."""
+
+    plant: int
+    call: int
+    samples: int
+    median_nominal: float
+    median_calibrated: float
+    adopted: bool
+    message: str = ""
+
+
+class OnlineCalibration:
+    """A bounded, seeded reservoir of observed (joints, tip) pairs and the fit of the tubes to them.
+
+    max_samples bounds a fit's cost (one model solve per sample per residual evaluation); a reservoir
+    keeps a uniform sample of everything seen, so early and late motion weigh alike. `f_scale` (m) is
+    where the robust loss starts to discount a residual (a tip on another branch is centimetres off).
+    """
+
+    def __init__(self, robot: Robot, model: str, groups: tuple[str, ...] = ONLINE_GROUPS,
+                 max_samples: int = 400, holdout: float = 0.25, f_scale: float = 1e-3, min_gain: float = 0.3,
+                 starts: int = 4, seed: int = 0):
+        if max_samples < 8:
+            raise ValueError(f"max_samples must be >= 8, got {max_samples!r}")
+        if not 0.0 < min_gain < 1.0:
+            raise ValueError(f"min_gain must be in (0, 1), got {min_gain!r}")
+        if not (np.isfinite(f_scale) and f_scale > 0):
+            raise ValueError(f"f_scale must be > 0 (m), got {f_scale!r}")
+        self.robot, self.model, self.groups = robot, model, tuple(groups)
+        self.max_samples, self.holdout, self.f_scale, self.min_gain = int(max_samples), holdout, f_scale, min_gain
+        # snapped samples make the residual piecewise: one start from the datasheet can stop in a local
+        # minimum (plant 1001: 0.22 mm median held-out error from 1 start, 0.011 mm from 4)
+        self.starts = int(starts)
+        self._rng = np.random.default_rng(seed)
+        self._q = np.zeros((0, robot.n_joints))
+        self._tip = np.zeros((0, 3))
+        self.seen = 0  # pairs offered to the reservoir
+
+    @property
+    def n_samples(self) -> int:
+        return len(self._q)
+
+    def add(self, q: np.ndarray, tip: np.ndarray) -> None:
+        """Offer observed pairs (n, n_joints), (n, 3); non-finite rows are skipped (a tracker dropout)."""
+        q, tip = np.atleast_2d(np.asarray(q, float)), np.atleast_2d(np.asarray(tip, float))
+        ok = np.isfinite(q).all(axis=1) & np.isfinite(tip).all(axis=1)
+        for qi, ti in zip(q[ok], tip[ok], strict=True):
+            self.seen += 1
+            if len(self._q) < self.max_samples:
+                self._q = np.vstack([self._q, qi])
+                self._tip = np.vstack([self._tip, ti])
+                continue
+            j = self._rng.integers(self.seen)  # reservoir sampling (Vitter's algorithm R)
+            if j < self.max_samples:
+                self._q[j], self._tip[j] = qi, ti
+
+    def fit(self, seed: int = 0) -> tuple[Result | None, str]:
+        """The calibration on the samples so far (None and why where the data cannot give one).
+
+        Two stages: the robust fit from several starts finds the basin, then a least-squares fit on
+        its inliers (within `INLIER` f_scales: samples on the model's branch) from there converges
+        in it (plant 1001 from ctr-eval's starts: held-out median 0.25 mm after the first stage alone).
+        The result's `test` samples are held out from both.
+        """
+        n = self.n_samples
+        s = Samples(self._q.copy(), self._tip.copy(), np.arange(n), np.zeros(n))
+        try:
+            r = calibrate(self.robot, s, self.model, self.groups, holdout=self.holdout, seed=seed,
+                          loss="soft_l1", f_scale=self.f_scale * 1e3, starts=self.starts)  # residuals in mm
+            d = np.linalg.norm(make_model(self.model, r.robot).tip_position(r.train.q) - r.train.tip, axis=1)
+            inliers = r.train.subset(d < INLIER * self.f_scale)
+            r2 = calibrate(r.robot, inliers, self.model, self.groups, holdout=0.0, seed=seed)
+        except CalibrationError as exc:
+            return None, str(exc)
+        return replace(r2, nominal=self.robot, test=r.test), f"{r.message}; inliers {len(inliers.q)}: {r2.message}"
+
+    def worth_adopting(self, r: Result, current: Robot | None = None) -> bool:
+        """Whether the fit predicts the held-out samples by `min_gain` better than the nominal tubes, and
+        better than the `current` ones (an earlier fit in use).
+
+        Compared by the median distance, as robust as the fit: a snapped sample is far off either way.
+        """
+        if not len(r.test.tip):
+            return False
+        ec = self.median_error(r.robot, r.test)
+        ok = bool(np.isfinite(ec) and ec < (1.0 - self.min_gain) * self.median_error(self.robot, r.test))
+        if ok and current is not None:
+            ok = ec < self.median_error(current, r.test)
+        return ok
+
+    def median_error(self, robot: Robot, s: Samples) -> float:
+        """Median distance (m) of `robot`'s tips at the samples' joints from their measured tips."""
+        return float(np.median(np.linalg.norm(make_model(self.model, robot).tip_position(s.q) - s.tip, axis=1)))
+
+
+class CalibratingController(Controller):
+    """Another controller, given a model of the tubes fitted to what it has observed (OnlineCalibration).
+
+    The first fit runs after `first_fit` calls once `min_samples` moves have been seen, then every
+    `refit_every` calls up to `max_fits` (each fit costs seconds of model solves: in policy_node it
+    would run beside the control loop, not in it). Until a fit is adopted the inner controller acts
+    on the model it is given. It must be the outermost wrapper: it records the measured tip as the
+    plant reported it, and every inner layer (the stability guard, a model-offset tip estimate, a
+    planner) then works on the calibrated tubes.
+    """
+
+    def __init__(self, inner: Controller, first_fit: int = 10, refit_every: int = 30, max_fits: int = 3,
+                 min_samples: int = 60, max_samples: int = 400, min_gain: float = 0.3, seed: int = 0):
+        if first_fit < 1 or refit_every < 1 or max_fits < 1:
+            raise ValueError(f"first_fit, refit_every and max_fits must be >= 1, got "
+                             f"{first_fit}, {refit_every}, {max_fits}")
+        if not 8 <= min_samples <= max_samples:
+            raise ValueError(f"need 8 <= min_samples <= max_samples, got {min_samples}, {max_samples}")
+        self.min_samples = int(min_samples)
+        self.inner = inner
+        self.first_fit, self.refit_every, self.max_fits = int(first_fit), int(refit_every), int(max_fits)
+        self.max_samples, self.min_gain, self.seed = int(max_samples), float(min_gain), int(seed)
+        self.name = inner.name
+        self.env_config = inner.env_config
+        self.obs_tolerance = inner.obs_tolerance
+        self.constrained = inner.constrained
+        self.reports: list[FitReport] = []  # every fit, kept across resets (a report of the whole run)
+        self._plants = 0
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self._cal: OnlineCalibration | None = None
+        self._model: KinematicModel | None = None
+        self._last_q: np.ndarray | None = None
+        self._calls = 0
+        self._next = self.first_fit  # the call the next fit is due at
+        self._fits = 0  # on this plant
+
+    @property
+    def calibrated_robot(self) -> Robot | None:
+        """The tubes the inner controller now acts on (None: still the nominal ones)."""
+        return None if self._model is None else self._model.robot
+
+    def _due(self) -> bool:
+        return (self._calls >= self._next and self._fits < self.max_fits
+                and self._cal.n_samples >= self.min_samples)
+
+    def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
+        if self._cal is None:
+            self._cal = OnlineCalibration(model.robot, model.name, max_samples=self.max_samples,
+                                          min_gain=self.min_gain, seed=self.seed)
+        # a row that has not moved since the last call adds nothing (a finished target waits)
+        moved = (np.ones(len(state.q), bool) if self._last_q is None or self._last_q.shape != state.q.shape
+                 else np.max(np.abs(state.q - self._last_q), axis=1) > 1e-9)
+        self._cal.add(state.q[moved], state.tip[moved])
+        self._last_q = state.q.copy()
+        self._calls += 1
+        if self._due():
+            self._fit(model)
+            self._next = self._calls + self.refit_every
+        return self.inner.delta(state, self._model or model, limits)
+
+    def _fit(self, model: KinematicModel) -> None:
+        r, msg = self._cal.fit(seed=self.seed + self._fits)
+        self._fits += 1
+        if r is None:
+            self.reports.append(FitReport(self._plants, self._calls, self._cal.n_samples, np.nan, np.nan, False,
+                                          msg))
+            return
+        adopt = self._cal.worth_adopting(r, self.calibrated_robot)
+        self.reports.append(FitReport(self._plants, self._calls, self._cal.n_samples,
+                                      self._cal.median_error(self._cal.robot, r.test),
+                                      self._cal.median_error(r.robot, r.test), adopt, msg))
+        if adopt:
+            self._model = make_model(model.name, r.robot)
+            self.inner.recalibrated()
+
+    def reset(self) -> None:
+        """A new plant: the nominal tubes again, the samples forgotten (the reports are kept)."""
+        self.inner.reset()
+        self._plants += 1
+        self._reset_state()
