@@ -61,3 +61,52 @@ def test_sim_node_range_checks_the_plant_parameters(ros):
     for name, value in (("perturb", 0.95), ("tip_noise", -1e-3), ("latency_ticks", -1), ("rotation_noise", 1.0)):
         with pytest.raises(ParameterError, match=name):
             SimNode(context=ros.context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_policy_node_calibrates_online_on_a_perturbed_cosserat_plant(ros):
+    """The exact model's tubes ±20 % off (plant 1001: tips millimetres to centimetres from the model's):
+    policy_node fits them from the poses it passes through and then controls on the fitted tubes."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    from ctr_sim.kinematics import Cosserat
+    from ctr_sim.plant import perturbed_robot
+
+    plant = {"model": "cosserat", "perturb": 0.2, "perturb_seed": 1001}
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in plant.items()]))
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+        Parameter("policy", value="dls"), Parameter("model", value="cosserat"),
+        Parameter("online_calibration", value=True), Parameter("calibration_min_samples", value=40),
+        Parameter("calibration_period", value=1.0)]))
+    probe = ros.node("calibration_probe")
+    pub = probe.create_publisher(PointStamped, "target", 10)
+    notes, commands = [], []
+    probe.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: notes.extend((s.message, {v.key: v.value for v in s.values})
+                                                     for s in m.status if "policy" in s.name), 50)
+    probe.create_subscription(JointState, "joint_commands", lambda m: commands.append(np.array(m.position)), 100)
+    assert ros.wait_for(lambda: pol.inputs_fresh() and pub.get_subscription_count() >= 1, timeout=20)
+    rng = np.random.default_rng(3)
+    home = C.project(RIG, RIG.home_configuration)
+    k = 0
+    while pol.calibration.current is None and k < 40:  # targets round home until a fit is adopted
+        q = C.project(RIG, home + rng.uniform(-1, 1, 6) * [0.012, 0.006, 0.004, 0.8, 0.8, 0.8])
+        m = PointStamped()
+        m.header.frame_id = "ctr_base"
+        m.point.x, m.point.y, m.point.z = (float(v) for v in sim.model.tip_position(q))
+        pub.publish(m)
+        time.sleep(1.0)
+        k += 1
+    fitted = pol.calibration.current
+    assert fitted is not None, (pol.calibration.reports, pol.calibration.cal.n_samples)
+    assert ros.wait_for(lambda: pol.tracker.model.robot is fitted, timeout=5)
+    # the fitted tubes predict the plant at poses never visited far better than the description does
+    truth = perturbed_robot(RIG, 1001, 0.2)
+    qs = C.project(RIG, home + rng.uniform(-1, 1, (60, 6)) * [0.012, 0.006, 0.004, 0.8, 0.8, 0.8])
+    tips = Cosserat(truth, warm_start=False).tip_position(qs)
+    err = {name: np.median(np.linalg.norm(Cosserat(r, warm_start=False).tip_position(qs) - tips, axis=1))
+           for name, r in (("description", RIG), ("fitted", fitted))}
+    assert err["fitted"] < 0.3 * err["description"], err
+    assert ros.wait_for(lambda: any(v.get("calibration") == "fitted" for _, v in notes), timeout=3)
+    assert any("online calibration: controlling on fitted tubes" in t for t, _ in notes)
+    assert commands and all(C.is_feasible(RIG, c) for c in commands)

@@ -17,3 +17,6 @@ ctr_policy:
     tip_input: model_offset         # model_offset | measured | latest (ctr_policy/tip_estimator.py)
     tip_time_constant: 0.2          # s: low-pass of the measured-minus-model tip offset
     tip_delay: 0.0                  # s: a tip sample's joints are looked up at its stamp minus this
+    online_calibration: false       # fit the tubes to the tracked tip while moving (ctr_policy/online_calibration.py)
+    calibration_min_samples: 150    # poses before the first fit
+    calibration_period: 20.0        # s between fits (three at most)

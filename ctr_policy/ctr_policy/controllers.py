@@ -89,9 +89,10 @@ class Controller:
     def reset(self) -> None:
         """Forget what earlier calls taught (controllers with memory); a no-op for the memoryless."""
 
-    def recalibrated(self) -> None:
+    def recalibrated(self, table: Any = None) -> None:
         """The model's tubes were refitted (ctr_policy.online_calibration): drop what was planned on the
-        old ones; a no-op for controllers that plan nothing ahead."""
+        old ones; a no-op for controllers that plan nothing ahead. table: the new tubes' Cosserat
+        workspace (ctr_sim.workspace) where the caller built one (a node, off its control thread)."""
 
 
 def controller_config(ctrl: Controller, robot: str | Robot | None = None, model: str | None = None,
@@ -479,6 +480,7 @@ class HybridController(Controller):
         self.press_steps = press_steps
         self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
         self._table = None  # the Cosserat workspace the stable planner draws its candidates from
+        self._ensemble = None  # the plants its plans are checked on (ctr_sim.stability_guard.ensemble_params)
 
     def _stalled(self, state: ControlState, err: np.ndarray) -> np.ndarray:
         """Rows whose best measured error is `patience` calls old (counted afresh on a new goal)."""
@@ -571,10 +573,12 @@ class HybridController(Controller):
             from .stable_planner import plan_stable_goals
 
             if self._table is None:
+                # the model's tubes (recalibrated ones: a table of their own, not cached; 200k solves, seconds)
+                self._table = Workspace.for_robot(model.robot, "cosserat", cache=model.robot is limits.robot)
+            if self._ensemble is None:
                 from ctr_sim.stability_guard import ensemble_params
 
-                self._table = Workspace.for_robot(limits.robot, "cosserat")
-                self._ensemble = ensemble_params(limits.robot, self.ensemble)
+                self._ensemble = ensemble_params(model.robot, self.ensemble)
             plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
                                      self._table, margin=self.margin, candidates=self.candidates,
                                      ensemble=self._ensemble)
@@ -601,10 +605,12 @@ class HybridController(Controller):
         self._plan = None
         self._press = np.zeros(0, dtype=np.int64)
 
-    def recalibrated(self) -> None:
+    def recalibrated(self, table: Any = None) -> None:
         """Plans were made on the old tubes (and may end centimetres off, or cross the plant's folds):
-        every row still far from its goal plans again on the new ones."""
+        every row still far from its goal plans again on the new ones, from a workspace table of them
+        (`table`, or one built when next needed)."""
         self._planned[:] = self._tried[:] = self._resumed[:] = self._leg[:] = False
+        self._table, self._ensemble = table, None
 
 
 class GuardedController(Controller):
@@ -650,8 +656,8 @@ class GuardedController(Controller):
         self.inner.reset()
         self._guard = None
 
-    def recalibrated(self) -> None:
-        self.inner.recalibrated()  # the guard rebases itself on the new model's tubes
+    def recalibrated(self, table: Any = None) -> None:
+        self.inner.recalibrated(table)  # the guard rebases itself on the new model's tubes
 
 
 class ModelOffsetController(Controller):
@@ -685,8 +691,8 @@ class ModelOffsetController(Controller):
         self.filter.reset()
         self._t = 0.0
 
-    def recalibrated(self) -> None:
-        self.inner.recalibrated()
+    def recalibrated(self, table: Any = None) -> None:
+        self.inner.recalibrated(table)
         self.filter.reset()  # the model's tip moved: the old offset would be filtered in as a jump
 
 

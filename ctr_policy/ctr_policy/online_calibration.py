@@ -13,13 +13,18 @@ the nominal model by `min_gain`; the joint constraints never change (no home off
 
 from __future__ import annotations
 
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from ctr_description import Robot
 from ctr_sim.calibration import CalibrationError, Result, Samples, calibrate
 from ctr_sim.kinematics import KinematicModel, make_model
+from ctr_sim.workspace import Workspace
 
 from .control_state import ControlLimits, ControlState
 from .controllers import Controller
@@ -74,6 +79,13 @@ class OnlineCalibration:
     @property
     def n_samples(self) -> int:
         return len(self._q)
+
+    def copy(self) -> OnlineCalibration:
+        """The same settings and samples (a snapshot a worker thread can fit while more arrive)."""
+        out = OnlineCalibration(self.robot, self.model, self.groups, self.max_samples, self.holdout, self.f_scale,
+                                self.min_gain, self.starts)
+        out._q, out._tip, out.seen = self._q.copy(), self._tip.copy(), self.seen
+        return out
 
     def add(self, q: np.ndarray, tip: np.ndarray) -> None:
         """Offer observed pairs (n, n_joints), (n, 3); non-finite rows are skipped (a tracker dropout)."""
@@ -210,3 +222,98 @@ class CalibratingController(Controller):
         self.inner.reset()
         self._plants += 1
         self._reset_state()
+
+
+@dataclass
+class Adoption:
+    """A fit to control on: the model of the fitted tubes, its Cosserat workspace (None on other models:
+    nothing plans on it) and the fit's report."""
+
+    model: KinematicModel
+    table: Any
+    report: FitReport
+
+
+class BackgroundCalibration:
+    """OnlineCalibration for a node: samples offered from its callbacks, fits run in a worker thread
+    (seconds of model solves, never in the control tick), an adopted fit handed back by `poll()`.
+
+    A sample is kept only once the joints moved by at least half of `min_move` (n_joints; the per-step
+    limits) since the last one kept: a robot holding still adds one pose, not a thousand. The first fit
+    waits for `min_samples`, the next ones come `period` s apart, `max_fits` at most. `table`: also
+    build the fitted tubes' Cosserat workspace (200k solves) for a controller that plans on it.
+    """
+
+    def __init__(self, robot: Robot, model: str, min_move: np.ndarray, min_samples: int = 150,
+                 period: float = 20.0, max_fits: int = 3, max_samples: int = 400, table: bool = False,
+                 seed: int = 0, clock: Callable[[], float] = time.monotonic):
+        if not 8 <= min_samples <= max_samples:
+            raise ValueError(f"need 8 <= min_samples <= max_samples, got {min_samples}, {max_samples}")
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be > 0 s, got {period!r}")
+        self.cal = OnlineCalibration(robot, model, max_samples=max_samples, seed=seed)
+        self.min_move = 0.5 * np.asarray(min_move, dtype=float)
+        self.min_samples, self.period, self.max_fits, self.clock = int(min_samples), float(period), max_fits, clock
+        self.table = bool(table)  # build the fitted tubes' Cosserat workspace too (for a planner)
+        self.reports: list[FitReport] = []
+        self.current: Robot | None = None  # the tubes adopted last (None: the nominal ones)
+        self._lock = threading.Lock()
+        self._last_q: np.ndarray | None = None
+        self._worker: threading.Thread | None = None
+        self._done: Adoption | FitReport | None = None
+        self._next = -np.inf
+
+    def offer(self, q: np.ndarray, tip: np.ndarray) -> None:
+        """One (joints, measured tip) pair, kept if the joints moved enough since the last one kept."""
+        q = np.asarray(q, dtype=float)
+        if self._last_q is not None and np.all(np.abs(q - self._last_q) < self.min_move):
+            return
+        self._last_q = q.copy()
+        with self._lock:
+            self.cal.add(q, tip)
+
+    @property
+    def busy(self) -> bool:
+        return self._worker is not None and self._worker.is_alive()
+
+    def poll(self) -> Adoption | None:
+        """A fit finished since the last call and adopted (else None); starts the next fit when due."""
+        out = None
+        if self._worker is not None and not self._worker.is_alive():
+            self._worker = None
+            done, self._done = self._done, None
+            if isinstance(done, Adoption):
+                self.reports.append(done.report)
+                self.current = done.model.robot
+                out = done
+            elif done is not None:
+                self.reports.append(done)
+        if (self._worker is None and len(self.reports) < self.max_fits and self.clock() >= self._next
+                and self.cal.n_samples >= self.min_samples):
+            self._next = self.clock() + self.period
+            with self._lock:
+                snap = self.cal.copy()
+            self._worker = threading.Thread(target=self._fit, args=(snap, len(self.reports)), daemon=True,
+                                            name="online_calibration")
+            self._worker.start()
+        return out
+
+    def _fit(self, cal: OnlineCalibration, k: int) -> None:
+        r, msg = cal.fit(seed=k)
+        if r is None:
+            self._done = FitReport(0, k, cal.n_samples, np.nan, np.nan, False, msg)
+            return
+        adopt = cal.worth_adopting(r, self.current)
+        report = FitReport(0, k, cal.n_samples, cal.median_error(cal.robot, r.test),
+                           cal.median_error(r.robot, r.test), adopt, msg)
+        if not adopt:
+            self._done = report
+            return
+        model = make_model(cal.model, r.robot)
+        table = Workspace.build(r.robot, cal.model) if self.table and cal.model == "cosserat" else None
+        self._done = Adoption(model, table, report)
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Wait for a running fit to end (a node being destroyed)."""
+        if self._worker is not None:
+            self._worker.join(timeout)

@@ -16,6 +16,9 @@ newest joints plus a low-pass-filtered offset to the measured tip (`model_offset
 tracker's slower, older, noisier tip neither makes the loop act twice on one error nor chases its
 noise), each tip sample once with the joints at its stamp (`measured`), or the newest of both every
 tick (`latest`: only right for a tip as fresh as the joints).
+`online_calibration` fits the model's tubes to the tracked tips as the robot moves (in a worker
+thread, ctr_policy.online_calibration) and controls on the fitted tubes once they predict held-out
+samples better; `/diagnostics` says when (key calibration).
 """
 
 from __future__ import annotations
@@ -114,6 +117,23 @@ class PolicyNode(Node):
         self.workspace = Workspace.for_robot(self.robot, p["model"])
         self.guard = StabilityGuard(self.robot, float(p["stability_margin"]), enabled=bool(p["stability_guard"]),
                                     ensemble=int(p["stability_ensemble"]))
+        p["online_calibration"] = declare(
+            self, "online_calibration", False,
+            description="fit the model's tube parameters (precurvature, curved length, stiffness ratios) to the "
+                        "tracked tip as the robot moves, in a worker thread, and control on the fitted tubes once "
+                        "they predict held-out samples better than the description")
+        p["calibration_min_samples"] = declare(self, "calibration_min_samples", 150, minimum=20, maximum=400,
+                                               description="poses (half a step apart) before the first fit")
+        p["calibration_period"] = declare(self, "calibration_period", 20.0, positive=True, maximum=3600.0,
+                                          description="seconds between fits (three at most)")
+        self.calibration = None
+        if p["online_calibration"]:
+            from .online_calibration import BackgroundCalibration
+
+            self.calibration = BackgroundCalibration(self.robot, self.tracker.model.name, self.tracker.limits.step,
+                                                     int(p["calibration_min_samples"]),
+                                                     float(p["calibration_period"]),
+                                                     table=isinstance(controller, HybridController))
         self.p = p
         self.q: np.ndarray | None = None
         self.tip: np.ndarray | None = None
@@ -168,6 +188,8 @@ class PolicyNode(Node):
         self.tip = tip
         self.tip_time = time.monotonic()
         self.tip_input.measure(self.stamp_s(msg.header.stamp), tip)
+        if self.calibration is not None and self.tip_input.q_at_tip is not None:
+            self.calibration.offer(self.tip_input.q_at_tip, tip)
 
     def on_target(self, msg: PointStamped) -> None:
         p = np.array([msg.point.x, msg.point.y, msg.point.z])
@@ -221,6 +243,8 @@ class PolicyNode(Node):
             self.p["stale_timeout"])
 
     def on_tick(self) -> None:
+        if self.calibration is not None:
+            self.adopt(self.calibration.poll())
         if self.target is None:
             return
         if not self.inputs_fresh():
@@ -279,6 +303,22 @@ class PolicyNode(Node):
                 self.notes.append((WARN, f"stability guard: {guarded.reason}; {kept}"))
         self.publish_command(project(self.robot, guarded.command))  # feasible to round-off, like every command
 
+    def adopt(self, fit) -> None:
+        """Control on fitted tubes (an online calibration's Adoption; None: nothing new): the model, the
+        controller's plans, the tip input's model and the guard's branch all move to them."""
+        if fit is None:
+            return
+        self.tracker.model = fit.model
+        self.tracker.controller.recalibrated(fit.table)
+        self.tip_input.predict = fit.model.tip_position
+        self.tip_input.reset()
+        if self.q is not None:
+            self.guard = self.guard.rebased(fit.model.robot, self.q[None])
+        r = fit.report
+        self.report(OK, f"online calibration: controlling on fitted tubes ({r.samples} poses; held-out median "
+                        f"error {r.median_nominal * 1e3:.2f} mm with the description, "
+                        f"{r.median_calibrated * 1e3:.2f} mm fitted)")
+
     def publish_command(self, q: np.ndarray) -> None:
         stamp = self.get_clock().now()
         self.cmd_pub.publish(joint_state(self.robot, stamp.to_msg(), q))
@@ -310,6 +350,19 @@ class PolicyNode(Node):
                 "inference_mean_ms": float(comp.mean()) if len(comp) else float("nan"),
                 "inference_p99_ms": pct(comp, 99)}
 
+    def calibration_status(self) -> dict[str, object]:
+        """Diagnostics keys of the online calibration (none when it is off)."""
+        if self.calibration is None:
+            return {}
+        c = self.calibration
+        return {"calibration": "fitted" if c.current is not None else "description",
+                "calibration_poses": c.cal.n_samples, "calibration_fits": len(c.reports)}
+
+    def destroy_node(self) -> None:
+        if self.calibration is not None:
+            self.calibration.close()
+        super().destroy_node()
+
     def publish_diagnostics(self) -> None:
         level = {STALE_INPUT: ERROR, UNREACHABLE: WARN}.get(self.state, OK)
         note_level, note = self.notes[-1] if self.notes else (OK, "")
@@ -317,7 +370,7 @@ class PolicyNode(Node):
                     f"{self.state}" + (f"; {note}" if note else ""), hardware_id=self.robot.name,
                     state=self.state, error_mm=round(self.error * 1e3, 4), mode=self.p["mode"],
                     stability=round(self.guard.stability, 4), guard_limited=self.limited_commands,
-                    tip_input=self.p["tip_input"], **self.tip_input.diagnostics(),
+                    tip_input=self.p["tip_input"], **self.tip_input.diagnostics(), **self.calibration_status(),
                     **{k: round(v, 4) for k, v in self.stats().items()})
         self.notes.clear()
         self.diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), [st]))
