@@ -70,6 +70,23 @@ def test_plans_are_feasible_snap_free_and_end_near_the_goal(model, table):
     np.testing.assert_array_equal(plan.q_goal[~plan.ok], q[~plan.ok])  # no path: stay
 
 
+def test_polished_plan_ends_lie_nearer_the_goal_and_stay_snap_free(model, table):
+    rng = np.random.default_rng(12)
+    q = sample(RIG, 16, rng)
+    goal = model.solve(sample(RIG, 16, rng), n_points=None).position
+    raw = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1, polish=False)
+    plan = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1)
+    both = raw.ok & plan.ok
+    assert both.sum() >= 12
+    assert np.all(plan.error[both] <= raw.error[both] + 1e-12)
+    assert np.median(plan.error[both]) < 0.2 * np.median(raw.error[both]), (plan.error, raw.error)
+    assert all(is_feasible(RIG, g) for g in plan.q_goal)
+    straight = np.all(plan.via == plan.q_goal, axis=1) & plan.ok
+    ok, least, tip, _ = follow_paths(model, q[straight], plan.q_goal[straight], STEP, margin=0.1)
+    assert ok.all() and np.all(least >= 0.1)
+    np.testing.assert_allclose(np.linalg.norm(tip - goal[straight], axis=1), plan.error[straight], atol=1e-9)
+
+
 # ctr-eval's Cosserat target 194 (seed 0): from this start every straight path near the goal folds or
 # ends on another equilibrium, ~40 mm off
 WOUND_Q = np.array([-0.26762848758099345, -0.14752691570088144, -0.05579058864116088,

@@ -582,8 +582,19 @@ class HybridController(Controller):
             plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
                                      self._table, margin=self.margin, candidates=self.candidates,
                                      ensemble=self._ensemble)
-            # a plan is worth its detour only if it ends much nearer the goal than the tip is now
+            # a plan is worth its detour only if it ends much nearer the goal than the tip is now; where none
+            # does, more candidates (a goal where the table is sparse: 32 ended 42.9 mm off, 128 4.6 mm)
             qg, ok = plan.via, plan.ok & (plan.error < 0.5 * err[rows])
+            for more in (4, 16):
+                redo = np.flatnonzero(~ok)
+                if redo.size == 0:
+                    break
+                p2 = plan_stable_goals(model, limits.robot, state.q[rows[redo]], state.goal[rows[redo]],
+                                       limits.step, self._table, margin=self.margin,
+                                       candidates=more * self.candidates, ensemble=self._ensemble)
+                for name in ("q_goal", "via", "error", "ok"):
+                    getattr(plan, name)[redo] = getattr(p2, name)
+                ok[redo] = p2.ok & (p2.error < 0.5 * err[rows[redo]])
             self._final[rows[ok]] = plan.q_goal[ok]
             self._leg[rows] = ok & np.any(plan.via != plan.q_goal, axis=1)
         else:

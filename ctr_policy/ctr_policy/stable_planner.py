@@ -115,17 +115,59 @@ def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, 
     return ok, least, tip, uz
 
 
+def polish_goals(model, robot: Robot, q: np.ndarray, uz: np.ndarray, goal: np.ndarray, step: np.ndarray,
+                 margin: float, iters: int = 12, tol: float = 5e-5, damping: float = 1e-4
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Damped least squares on the model from plan ends q (M, n_joints) on their branches uz (M, n)
+    towards `goal` (M, 3), each step on the branch, off the folds (stability >= margin) and within the
+    constraints, or not taken: a sampled candidate ends where the table has a sample (0.3-2.6 mm from
+    goals where it is sparse), and the refinement on the measured tip from there can meet a fold the
+    model knows of. Returns the polished q, the twist there and the distance of the tip from the goal."""
+    from ctr_description.constraints import project
+
+    q, uz = q.copy(), uz.copy()
+    nj = q.shape[1]
+    sol = model.solve(q, initial_guess=uz, n_points=None)
+    tip = sol.position
+    err = np.linalg.norm(goal - tip, axis=1)
+    h = 1e-3 * step  # finite differences well inside a step
+    for _ in range(iters):
+        live = np.flatnonzero(err > tol)
+        if live.size == 0:
+            break
+        m = live.size
+        probe = np.repeat(q[live], nj, axis=0).reshape(m, nj, nj) + np.eye(nj)[None] * h[None, None]
+        s = model.solve(probe.reshape(-1, nj), initial_guess=np.repeat(uz[live], nj, axis=0), n_points=None)
+        J = ((s.position.reshape(m, nj, 3) - tip[live, None]) / h[None, :, None]).transpose(0, 2, 1) * step
+        e = goal[live] - tip[live]
+        JJt = J @ J.transpose(0, 2, 1) + (damping ** 2) * np.eye(3)[None]
+        d = (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, e[..., None]))[..., 0]
+        d /= np.maximum(1.0, np.max(np.abs(d), axis=1, keepdims=True))  # at most one step per joint
+        q_new = project(robot, q[live] + d * step)
+        t = model.solve(q_new, initial_guess=uz[live], n_points=None)
+        e_new = np.linalg.norm(goal[live] - t.position, axis=1)
+        good = (t.converged & t.followed & (t.stability >= margin) & (e_new < err[live])
+                & (np.linalg.norm(t.position - tip[live], axis=1) <= SNAP_JUMP))
+        if not good.any():
+            break
+        g = live[good]
+        q[g], uz[g], tip[g], err[g] = q_new[good], t.uz0[good], t.position[good], e_new[good]
+    return q, uz, err
+
+
 def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray,
                       table: Workspace, margin: float = 0.1, candidates: int = 16,
                       tolerance: float = 2e-3, ensemble: dict[str, np.ndarray] | None = None,
-                      two_leg: bool = True) -> StablePlan:
+                      two_leg: bool = True, polish: bool = True) -> StablePlan:
     """Snap-free joint goals for tips `goal` (N, 3) from configurations q (N, n_joints) (see the module
     docstring); step: per-step limits (n_joints,), which count the steps and size the path checks;
     tolerance: how much farther from the goal than the nearest arrival a quicker path may end;
     ensemble: tube parameters of K plants (Cosserat.solve's keys, each (K, n), the first the nominal
     one, e.g. StabilityGuard's): a path must stay off the folds of all of them; it ends where the first
     plant's branch ends. two_leg: where no straight path ends within `tolerance` of the goal, try the
-    candidates by way of the aligned tubes too (`aligned_legs`; robots with unbounded rotations)."""
+    candidates by way of the aligned tubes too (`aligned_legs`; robots with unbounded rotations).
+    polish: the chosen end is moved nearer the goal on the model (`polish_goals`; one plant only) and
+    kept if its path is still snap-free."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     goal = np.atleast_2d(np.asarray(goal, dtype=float))
     N, nj = q.shape
@@ -171,5 +213,26 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     rows = np.arange(N)
     found = ok.any(axis=1)
     q_goal = np.where(found[:, None], cand[rows, best], q)
-    return StablePlan(q_goal, np.where(found, dist[rows, best], np.inf), np.where(found, steps[rows, best], 0.0),
-                      found, np.where(found[:, None], via[rows, best], q))
+    error = np.where(found, dist[rows, best], np.inf)
+    via = np.where(found[:, None], via[rows, best], q)
+    n_steps = np.where(found, steps[rows, best], 0.0)
+    if polish and K == 1:
+        # the chosen path again, to its end's branch; its end polished on the model, the path re-checked
+        f = np.flatnonzero(found & (error > 5e-5))
+        if f.size:
+            ok1, _, _, uz1 = follow_paths(model, q[f], via[f], step, margin)
+            ok2, _, _, uz2 = follow_paths(model, via[f], q_goal[f], step, margin, uz0=uz1)
+            qp, _, ep = polish_goals(model, robot, q_goal[f], uz2, goal[f], step, margin)
+            straight = np.all(via[f] == q_goal[f], axis=1)
+            legs_from = np.where(straight[:, None], q[f], via[f])
+            okp, _, tipp, _ = follow_paths(model, legs_from, qp, step, margin,
+                                           uz0=np.where(straight[:, None], model.solve(
+                                               q[f], n_points=None).uz0, uz1))
+            better = ok1 & ok2 & okp & (np.linalg.norm(tipp - goal[f], axis=1) < error[f]) & (ep < error[f])
+            b = f[better]
+            q_goal[b] = qp[better]
+            error[b] = np.linalg.norm(tipp[better] - goal[b], axis=1)
+            via[b[straight[better]]] = q_goal[b[straight[better]]]
+            n_steps[b] = np.max(np.abs(via[b] - q[b]) / step, axis=1) + np.where(
+                straight[better], 0.0, np.max(np.abs(q_goal[b] - via[b]) / step, axis=1))
+    return StablePlan(q_goal, error, n_steps, found, via)
