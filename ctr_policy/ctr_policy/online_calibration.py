@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ctr_description import Robot
-from ctr_sim.calibration import CalibrationError, Result, Samples, calibrate
+from ctr_sim.calibration import CalibrationError, Result, Samples, calibrate, split
 from ctr_sim.kinematics import KinematicModel, make_model
 from ctr_sim.workspace import Workspace
 
@@ -32,7 +32,8 @@ from .controllers import Controller
 # what a tube set differs in from its datasheet (ctr_sim.plant.PERTURBED_FIELDS); the home offsets are
 # the joint constraints' reference and are calibrated on the rig with ctr-calibrate, not while moving
 ONLINE_GROUPS = ("precurvature", "curved_length", "stiffness_ratio")
-INLIER = 3.0  # f_scales: a sample this far off the robust fit is on another branch (or an outlier)
+ALIGNED = 1.0  # rad: relative rotations of the tubes up to which they have one equilibrium (see fit)
+MIN_ALIGNED = 16  # samples the first stage of a fit takes at least (the least wound ones)
 
 
 @dataclass
@@ -101,25 +102,40 @@ class OnlineCalibration:
             if j < self.max_samples:
                 self._q[j], self._tip[j] = qi, ti
 
+    def relative_rotation(self, q: np.ndarray) -> np.ndarray:
+        """The largest rotation of one tube relative to another (rad, wrapped) per sample (n,)."""
+        n, nb = self.robot.n_tubes, self.robot.n_base_joints
+        a = q[:, nb + n:nb + 2 * n]
+        d = a[:, :, None] - a[:, None, :]
+        return np.max(np.abs((d + np.pi) % (2 * np.pi) - np.pi), axis=(1, 2))
+
     def fit(self, seed: int = 0) -> tuple[Result | None, str]:
         """The calibration on the samples so far (None and why where the data cannot give one).
 
-        Two stages: the robust fit from several starts finds the basin, then a least-squares fit on
-        its inliers (within `INLIER` f_scales: samples on the model's branch) from there converges
-        in it (plant 1001 from ctr-eval's starts: held-out median 0.25 mm after the first stage alone).
-        The result's `test` samples are held out from both.
+        Two stages. Wound tubes (large relative rotations) have several equilibria, and which one a
+        solve finds flips with the parameters: fitted on every sample from the datasheet, the
+        least-squares problem has many local minima (400 random poses of ±20 % plants 1000, 1002,
+        1003: held-out median errors 0.7-1.9 mm from four starts). Near-aligned tubes have one
+        equilibrium that moves smoothly with the parameters, so the fit on those samples first
+        (relative rotations within ALIGNED; at least MIN_ALIGNED of the least wound) finds the
+        basin (the same plants: 0.000 mm from 9 to 32 such poses), and the robust fit on every
+        sample goes on from there. A seeded `holdout` share of the samples is held out from both
+        (the result's `test`).
         """
         n = self.n_samples
         s = Samples(self._q.copy(), self._tip.copy(), np.arange(n), np.zeros(n))
         try:
-            r = calibrate(self.robot, s, self.model, self.groups, holdout=self.holdout, seed=seed,
-                          loss="soft_l1", f_scale=self.f_scale * 1e3, starts=self.starts)  # residuals in mm
-            d = np.linalg.norm(make_model(self.model, r.robot).tip_position(r.train.q) - r.train.tip, axis=1)
-            inliers = r.train.subset(d < INLIER * self.f_scale)
-            r2 = calibrate(r.robot, inliers, self.model, self.groups, holdout=0.0, seed=seed)
+            train, test = split(s, self.holdout, seed)
+            rel = self.relative_rotation(train.q)
+            k = min(max(int(np.sum(rel <= ALIGNED)), MIN_ALIGNED), len(rel))
+            aligned = train.subset(np.isin(np.arange(len(rel)), np.argsort(rel, kind="stable")[:k]))
+            kw = {"loss": "soft_l1", "f_scale": self.f_scale * 1e3, "holdout": 0.0, "seed": seed}  # residuals in mm
+            r1 = calibrate(self.robot, aligned, self.model, self.groups, starts=self.starts, **kw)
+            r = calibrate(r1.robot, train, self.model, self.groups, **kw)
         except CalibrationError as exc:
             return None, str(exc)
-        return replace(r2, nominal=self.robot, test=r.test), f"{r.message}; inliers {len(inliers.q)}: {r2.message}"
+        msg = f"{k} aligned poses: {r1.message}; all {len(train.q)}: {r.message}"
+        return replace(r, nominal=self.robot, test=test), msg
 
     def worth_adopting(self, r: Result, current: Robot | None = None) -> bool:
         """Whether the fit predicts the held-out samples by `min_gain` better than the nominal tubes, and
