@@ -46,6 +46,18 @@ def test_a_fit_to_a_perturbed_plant_predicts_unseen_tips_and_is_adopted():
     assert r.robot.limits == RIG.limits  # the joint constraints never move
 
 
+@pytest.mark.parametrize("plant_seed", [1000, 1002, 1003])
+def test_fits_to_random_poses_find_the_plant_not_a_local_minimum(plant_seed):
+    # fitted on every pose from the datasheet these stopped 0.7-1.9 mm (held-out median) off
+    plant = perturbed_robot(RIG, plant_seed, 0.2)
+    cal = OnlineCalibration(RIG, "cosserat", max_samples=300)
+    cal.add(*_observed(plant, 300, 20))
+    r, msg = cal.fit()
+    assert r is not None, msg
+    q2, tip2 = _observed(plant, 100, 21)
+    assert _median_error(r.robot, q2, tip2) < 0.02 * _median_error(RIG, q2, tip2), msg
+
+
 def test_a_plant_as_described_is_not_recalibrated():
     cal = OnlineCalibration(RIG, "cosserat", max_samples=80)
     cal.add(*_observed(RIG, 80, 2, noise=2.5e-4))
