@@ -53,6 +53,27 @@ def test_ctr_eval_runs_on_a_plant_that_differs(tmp_path):
         main(["--perturb", "1.5"])
 
 
+def test_ctr_eval_calibrates_online_on_a_perturbed_plant_and_not_on_the_described_one(tmp_path):
+    """--calibrate-online: every fit is reported; on tubes ±20 % off the first is adopted and predicts
+    held-out poses far better than the description, on the described tubes none is adopted."""
+    from ctr_policy.evaluate import main
+
+    fits = {}
+    for name, plant in (("perturbed", ["--perturb", "0.2", "--perturb-seed", "1001"]), ("described", [])):
+        out = tmp_path / f"{name}.json"
+        assert main(["--controller", "dls", "--targets", "80", "--max-steps", "40", "--calibrate-online", "1",
+                     "--json", str(out), *plant]) == 0
+        res = json.loads(out.read_text())
+        assert res["calibrate_online"] == 1
+        fits[name] = res["controllers"]["dls"]["online_calibration"]["targeting"]
+    first = fits["perturbed"][0]
+    assert first["call"] == 1 and first["samples"] == 80 and first["adopted"], first
+    assert first["median_calibrated"] < 0.1 * first["median_nominal"], first
+    assert fits["described"] and not any(f["adopted"] for f in fits["described"]), fits["described"]
+    with pytest.raises(SystemExit):
+        main(["--calibrate-online", "0"])
+
+
 @pytest.fixture(scope="module")
 def controllers():
     """The two feedback controllers the property test drives (the hybrid needs the shipped policy)."""
