@@ -64,7 +64,7 @@ def main() -> None:
     import numpy as np
 
     x = np.arange(len(rows))
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.4))
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     for k, (label, j) in enumerate((("nominal tubes", 1), (f"calibrated online ({args.steps} step)", 2))):
         ax[0].bar(x + (k - 0.5) * 0.4, [100 * r[j]["success_rate"] for r in rows], 0.4, label=label)
         ax[1].bar(x + (k - 0.5) * 0.4, [r[j]["snaps"] for r in rows], 0.4, label=label)
@@ -75,9 +75,9 @@ def main() -> None:
     for a in ax:
         a.set_xticks(x, [str(r[0]) for r in rows])
         a.set_xlabel("±20 % plant (perturbation seed)")
-    ax[0].legend(fontsize=8, loc="lower right")
+    fig.legend(*ax[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=8)
     fig.suptitle("hybrid + stability guard on perturbed Cosserat plants (200 targets, 100 steps)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(args.out + ".png", dpi=90)
     print("wrote", args.out + ".md", args.out + ".png")
 
