@@ -38,8 +38,9 @@ MIN_ALIGNED = 16  # samples the first stage of a fit takes at least (the least w
 
 @dataclass
 class FitReport:
-    """One online fit: on which plant (resets before it), when, on how many samples, the held-out median
-    error of the nominal and the fitted tubes (m), and whether the fit was adopted."""
+    """One online fit: on which plant (resets before it), when (the control call; in
+    BackgroundCalibration the fit's index), on how many samples, the held-out median error of the
+    nominal and the fitted tubes (m), and whether the fit was adopted."""
 
     plant: int
     call: int
