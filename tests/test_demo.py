@@ -14,10 +14,15 @@ BIN = Path(sys.executable).parent
 
 def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env):
     policy = "shipped" if (SHIPPED_POLICY / "model.zip").exists() else "dls"
-    r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path)],
-                       env=ros_env, capture_output=True, text=True, timeout=170)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    s = json.loads((tmp_path / "demo_summary.json").read_text())
+    for _ in range(2):
+        r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path)],
+                           env=ros_env, capture_output=True, text=True, timeout=170)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        s = json.loads((tmp_path / "demo_summary.json").read_text())
+        # a shared machine that ran every node at half speed (a CI run: 50-58 Hz, the tip 3 mm behind the
+        # line) says nothing of the stack: one rerun; the bars below hold for the run that kept its rate
+        if min(s[p]["control_rate_hz"] for p in ("circle", "line")) >= 80:
+            break
     for path in ("circle", "line"):
         assert s[path]["samples"] > 100
         assert s[path]["mean_error_mm"] < 1.0, s  # closed loop on the real nodes keeps the tip on the path
