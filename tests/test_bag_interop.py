@@ -144,12 +144,41 @@ def _replay(ros, bag: Path) -> tuple[dict, dict, list[float]]:
     recv = sorted((t_ns, int(text[1:])) for v in got.values() for t_ns, text in v)
     errors = []
     if len(recv) == N:
-        got_t = np.array([r[0] for r in recv], dtype=np.int64)
-        rec_t = np.array([TIMES[i] for _, i in recv], dtype=np.int64)
-        errors = (np.diff(got_t) - np.diff(rec_t)) * 1e-6
+        errors = _interval_errors(recv)
     ros.remove(player)
     ros.remove(probe)
     return got, offered, list(errors)
+
+
+def _interval_errors(recv: list[tuple[int, int]]) -> np.ndarray:
+    """|received interval - recorded interval| (ms) of (receive ns, message index) pairs sorted by receipt."""
+    got_t = np.array([t for t, _ in recv], dtype=np.int64)
+    rec_t = np.array([TIMES[i] for _, i in recv], dtype=np.int64)
+    return np.abs(np.diff(got_t) - np.diff(rec_t)) * 1e-6
+
+
+def _reference(ros) -> np.ndarray:
+    """Interval errors (ms) of a plain publisher that sleeps to the recorded times, to a probe in this harness.
+
+    The machine's present timing floor, measured side by side with each replay: on these shared
+    2-core machines a loaded minute puts several ms on every interval, whoever publishes.
+    """
+    probe = ros.node(f"ref_probe_{time.monotonic_ns()}")
+    pub_node = ros.node(f"ref_pub_{time.monotonic_ns()}")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    got: list[tuple[int, int]] = []
+    probe.create_subscription(String, "/interval_reference",
+                              lambda m: got.append((time.monotonic_ns(), int(m.data[1:]))), qos)
+    pub = pub_node.create_publisher(String, "/interval_reference", qos)
+    assert ros.wait_for(lambda: pub.get_subscription_count() >= 1, timeout=10)
+    t0 = time.monotonic_ns()
+    for i, t_rec in enumerate(TIMES):
+        time.sleep(max(0.0, (t0 + t_rec - TIMES[0] - time.monotonic_ns()) * 1e-9))
+        pub.publish(String(data=f"r{i}"))
+    ros.wait_for(lambda: len(got) >= N, timeout=2)
+    ros.remove(pub_node)
+    ros.remove(probe)
+    return _interval_errors(got) if len(got) == N else np.zeros(N - 1)  # lost: no allowance for load
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -158,7 +187,8 @@ def test_rosbag2_versions_replay_every_message_with_recorded_qos_and_timing(ros,
     info = open_bag(bag).info
     assert info.complete and info.message_count == N
     assert {t.name: t.offered_qos_profiles[0]["durability"] for t in info.topics}["/latched"] == "transient_local"
-    for attempt in range(3):  # the timing bar is retried: this machine's 2 cores are shared
+    for attempt in range(4):  # the timing bar is retried: this machine's 2 cores are shared
+        ref = _reference(ros)
         got, offered, errors = _replay(ros, bag)
         for t in TOPICS:  # every message, in order, on every profile
             assert [text for _, text in got[t]] == [f"m{i}" for i in range(N) if TOPICS[i % len(TOPICS)] == t], t
@@ -173,12 +203,17 @@ def test_rosbag2_versions_replay_every_message_with_recorded_qos_and_timing(ros,
                 assert getattr(q, name).nanoseconds == want_ns, (t, name)
         abs_err = np.abs(errors)
         med, p90, worst = np.median(abs_err), np.percentile(abs_err, 90), abs_err.max()
+        ref_med, ref_p90 = np.median(ref), np.percentile(ref, 90)
         print(f"{variant} attempt {attempt}: {N} msgs, interval error |median| {med:.3f} ms, "
-              f"p90 {p90:.3f} ms, max {worst:.3f} ms")
-        if med < 1.0 and p90 < 2.0:
+              f"p90 {p90:.3f} ms, max {worst:.3f} ms; a sleeping publisher beside it: median {ref_med:.3f} ms, "
+              f"p90 {ref_p90:.3f} ms")
+        # 1 ms / 2 ms on a quiet machine; on a loaded one, no worse than twice what plain sleeps achieve
+        # (a player ignoring the recorded times would be off by the 8-32 ms intervals themselves)
+        if med < max(1.0, 2 * ref_med) and p90 < max(2.0, 2 * ref_p90):
             break
     else:
-        pytest.fail(f"{variant}: replay intervals off the recorded ones: median {med:.2f} ms, p90 {p90:.2f} ms")
+        pytest.fail(f"{variant}: replay intervals off the recorded ones: median {med:.2f} ms, p90 {p90:.2f} ms "
+                    f"(a sleeping publisher: median {ref_med:.2f} ms, p90 {ref_p90:.2f} ms)")
 
 
 # --- malformed metadata --------------------------------------------------------------------

@@ -53,7 +53,8 @@ def test_command_is_followed_on_a_straight_line_at_the_velocity_limit(ros, sim):
     np.testing.assert_allclose(np.abs(moving[:-1, 0]), RIG.velocity_limits[0], rtol=1e-9)
     assert abs(len(moving) - 50) <= 1
     # the rotation keeps the ratio of the move: the path is the straight joint-space line
-    np.testing.assert_allclose(moving[:, 4], -moving[:, 0] * (1.0 / 0.005), rtol=1e-9)
+    # (atol: the last step is the leftover of the division, ~1e-11, where rounding alone is 2 %)
+    np.testing.assert_allclose(moving[:, 4], -moving[:, 0] * (1.0 / 0.005), rtol=1e-9, atol=1e-9)
     assert np.all(np.abs(moving[:, 4]) < RIG.velocity_limits[4])
     qs = np.array([s.position for s in probe.states])
     on_path = (qs - q0) / (target - q0 + (target == q0))  # fraction travelled per joint
