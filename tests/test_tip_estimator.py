@@ -181,3 +181,34 @@ def test_model_offset_controller_hands_its_inner_controller_the_model_tip_plus_t
     tip = true + 1e-4
     ctrl.delta(ControlState(q, tip, true), model, limits)
     np.testing.assert_allclose(inner.seen, tip)  # after a reset the first sample sets the offset
+
+
+def test_branch_tip_follows_the_wound_branch_a_cold_solve_leaves():
+    """The inner tube turned 0 -> 130 deg in 10 deg steps: there a cold solve finds another
+    equilibrium, 76 mm from the tubes' (followed) one; BranchTip keeps to the followed one."""
+    from ctr_policy.tip_estimator import BranchTip
+    from ctr_sim.kinematics import Cosserat
+
+    model = Cosserat(RIG, warm_start=False)
+    q0 = np.array([[-0.2529, -0.1501, -0.0625, 0.0, 0.0, 0.0], [-0.20, -0.12, -0.05, 0.3, -0.2, 0.1]])
+    branch = BranchTip()
+    uz0 = None
+    for a in np.radians(np.arange(0.0, 131.0, 10.0)):
+        q = q0.copy()
+        q[0, 3] = a
+        tip = branch(model, q)
+        ref = model.solve(q, initial_guess=uz0, n_points=None)  # the chain of followed solves
+        uz0 = ref.uz0
+        np.testing.assert_allclose(tip, ref.position, atol=1e-9)
+    cold = model.tip_position(q)
+    assert np.linalg.norm(cold[0] - tip[0]) > 5e-3  # the test's path does leave a cold solve's branch
+    np.testing.assert_allclose(cold[1], tip[1], atol=1e-9)  # the row that did not move
+    branch.reset()
+    np.testing.assert_allclose(branch(model, q), cold, atol=1e-9)  # after reset(): cold again
+    far = q.copy()
+    far[0, 3] += 0.5  # a jump beyond `radius`: that row alone is solved cold
+    np.testing.assert_allclose(branch(model, far)[0], model.tip_position(far[:1])[0], atol=1e-9)
+    cc = ConstantCurvature(RIG)
+    np.testing.assert_allclose(branch(cc, q), cc.tip_position(q))  # no equilibria to follow
+    with pytest.raises(ValueError, match="radius"):
+        BranchTip(radius=0.0)

@@ -678,12 +678,13 @@ class ModelOffsetController(Controller):
     instead of chased. One call is one control period (`period`, s: policy_node's 100 Hz)."""
 
     def __init__(self, inner: Controller, time_constant: float = 0.2, period: float = 0.01):
-        from .tip_estimator import OffsetFilter
+        from .tip_estimator import BranchTip, OffsetFilter
 
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be > 0, got {period!r}")
         self.inner = inner
         self.filter = OffsetFilter(time_constant)
+        self.branch = BranchTip()  # the model's tip on the branch the tubes follow, not a cold solve
         self.period = float(period)
         self.name = inner.name
         self.env_config = inner.env_config
@@ -692,7 +693,7 @@ class ModelOffsetController(Controller):
         self._t = 0.0
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
-        predicted = model.tip_position(state.q)
+        predicted = self.branch(model, state.q)
         self._t += self.period
         offset = self.filter.update(self._t, state.tip - predicted)
         return self.inner.delta(replace(state, tip=predicted + offset), model, limits)
@@ -700,11 +701,13 @@ class ModelOffsetController(Controller):
     def reset(self) -> None:
         self.inner.reset()
         self.filter.reset()
+        self.branch.reset()
         self._t = 0.0
 
     def recalibrated(self, table: Any = None) -> None:
         self.inner.recalibrated(table)
         self.filter.reset()  # the model's tip moved: the old offset would be filtered in as a jump
+        self.branch.reset()
 
 
 def make_controller(name: str, policy: str | Path | None = None) -> Controller:

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ctr_sim.kinematics.cosserat import Cosserat
+
 TIP_INPUTS = ("latest", "measured", "model_offset")
 
 
@@ -100,6 +102,46 @@ class OffsetFilter:
     def reset(self) -> None:
         """Forget the offset: the next sample sets it."""
         self.offset = None
+
+
+class BranchTip:
+    """The model's tip at joints q (N, 2n), following each row's equilibrium branch from call to call.
+
+    On the Cosserat model a batch is solved cold row by row, and after a wound move a cold solve can
+    land on another equilibrium than the tubes are on: the offset to the measured tip would then jump
+    by centimetres. This keeps each row's twist u_z(0) and starts Newton there, as the tubes move (and
+    as the model's own single-configuration warm start does in policy_node). A row is solved cold on
+    the first call, after reset(), when the batch size changes, or when it moved more than `radius`
+    (max-norm, metres and radians) since the last call. Models without equilibria: their tip_position.
+    """
+
+    def __init__(self, radius: float = 0.2):
+        if not radius > 0:
+            raise ValueError(f"radius must be > 0, got {radius!r}")
+        self.radius = float(radius)
+        self.reset()
+
+    def __call__(self, model, q: np.ndarray) -> np.ndarray:
+        """Tips (N, 3) of q (N, 2n) on `model`, each on the branch its row followed."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if not isinstance(model, Cosserat) or q.shape[1] != 2 * model.n_tubes:
+            return model.tip_position(q)  # no equilibria to choose between (or a base the model composes)
+        near = np.zeros(len(q), dtype=bool)
+        if self._q is not None and self._model is model and self._q.shape == q.shape:
+            near = np.max(np.abs(q - self._q), axis=1) <= self.radius
+        tip, uz0 = np.empty((len(q), 3)), np.empty((len(q), model.n_tubes))
+        for rows, guess in ((near, self._uz0), (~near, None)):
+            if rows.any():
+                sol = model.solve(q[rows], initial_guess=None if guess is None else guess[rows], n_points=None)
+                tip[rows], uz0[rows] = sol.position, sol.uz0
+        self._q, self._uz0, self._model = q.copy(), uz0, model
+        return tip
+
+    def reset(self) -> None:
+        """Forget the branches: the next call solves cold."""
+        self._q: np.ndarray | None = None
+        self._uz0: np.ndarray | None = None
+        self._model = None
 
 
 @dataclass(frozen=True)
