@@ -155,3 +155,24 @@ def test_keys():
     t2, _, what = apply_key(t, s, "z")
     np.testing.assert_array_equal(t2, t)
     assert "unknown key" in what
+
+
+def test_cosserat_presets_keep_the_thesis_sizes_inside_the_cosserat_workspace():
+    """model 'cosserat' places a line and a circle of the thesis' sizes where the rig's exact mechanics
+    reach (the thesis' own lie above 95 % of its stable tips); make_path and path_node pick them by model."""
+    from ctr_description import load_robot
+    from ctr_sim.workspace import Workspace
+    from ctr_teleop.path_node import make_path
+
+    rig = load_robot("rig_3tube")
+    thesis, cos = thesis_presets(rig), thesis_presets(rig, "cosserat")
+    assert set(cos) == set(thesis) == {"line", "circle"}
+    for k in cos:
+        assert cos[k].length == pytest.approx(thesis[k].length, rel=1e-3) and cos[k].speed == thesis[k].speed
+        assert np.linalg.norm(cos[k].points[0] - thesis[k].points[0]) > 0.01
+    ws = Workspace.for_robot(rig, "cosserat")
+    for p in cos.values():
+        assert ws.contains(p.at(np.linspace(0, p.duration, 2000))).all()
+    np.testing.assert_allclose(make_path("circle", 0.002, False, robot=rig, model="cosserat").points,
+                               cos["circle"].points)
+    np.testing.assert_allclose(make_path("line", 0.002, False, robot=rig).points, thesis["line"].points)

@@ -116,10 +116,15 @@ def test_keyboard_nudges_from_a_stream(ros):
     os.close(w)
 
 
-@pytest.mark.parametrize("preset", ["line", "circle"])
-def test_path_node_publishes_the_preset_at_its_speed(ros, preset):
+@pytest.mark.parametrize("preset,model", [("line", "constant_curvature"), ("circle", "constant_curvature"),
+                                          ("circle", "cosserat")])
+def test_path_node_publishes_the_preset_at_its_speed(ros, preset, model):
+    from ctr_teleop.paths import thesis_presets
+
     node = ros.add(PathNode(context=ros.context, parameter_overrides=[
-        Parameter("path", value=preset), Parameter("speed", value=0.02), Parameter("start_delay", value=0.0)]))
+        Parameter("path", value=preset), Parameter("speed", value=0.02), Parameter("start_delay", value=0.0),
+        Parameter("model", value=model)]))
+    np.testing.assert_allclose(node.path.points, thesis_presets(model=model)[preset].points)  # placed for the model
     lis = Listener(ros)
     assert ros.wait_for(lambda: len(lis.targets) > 50, timeout=10)
     pts = np.array([[m.point.x, m.point.y, m.point.z] for m in lis.targets])

@@ -30,6 +30,7 @@ ctr_path:
   ros__parameters:
     robot: rig_3tube
     path: circle                    # line | circle | path to a CSV/YAML waypoint file
+    model: constant_curvature       # presets placed in this model's workspace (cosserat: the rig's exact mechanics)
     speed: 0.005                    # m/s
     loop: false
     rate: 100.0

@@ -118,11 +118,12 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
     try:
         start_pub = mon.create_publisher(PointStamped, "target", 10)
         for name in paths:
-            path = make_path(name, speed, False, robot=pol.robot)
+            path = make_path(name, speed, False, robot=pol.robot, model=model)
             t_reach = _reach_start(ex, mon, start_pub, pol, path.at(0.0), timeout=30.0)
             path_node = PathNode(context=ctx, parameter_overrides=[
                 Parameter("path", value=name), Parameter("speed", value=speed),
-                Parameter("start_delay", value=settle), Parameter("robot", value=robot)])
+                Parameter("start_delay", value=settle), Parameter("robot", value=robot),
+                Parameter("model", value=model)])
             ex.add_node(path_node)
             say(f"ctr-demo: {name}: {path.length * 1e3:.1f} mm at {speed * 1e3:g} mm/s "
                 f"(start reached in {t_reach:.1f} s)")

@@ -13,9 +13,11 @@ from .paths import Path3D, PathError, load_waypoints, thesis_presets
 from .target_output import TargetOutput
 
 
-def make_path(spec: str, speed: float, loop: bool, units: str = "m", robot: Robot | None = None) -> Path3D:
-    """A preset name ('line', 'circle'; placed for `robot`, see thesis_presets) or a waypoint file -> Path3D."""
-    presets = thesis_presets(robot)
+def make_path(spec: str, speed: float, loop: bool, units: str = "m", robot: Robot | None = None,
+              model: str | None = None) -> Path3D:
+    """A preset name ('line', 'circle'; placed for `robot` and `model`, see thesis_presets) or a waypoint
+    file -> Path3D."""
+    presets = thesis_presets(robot, model)
     if spec in presets:
         pre = presets[spec]
         return Path3D(pre.points, speed if speed > 0 else pre.speed, loop, spec)
@@ -27,7 +29,9 @@ class PathNode(Node):
         super().__init__("ctr_path", **kwargs)
         self.out = TargetOutput(self)
         p = {
-            "path": declare(self, "path", "circle", description="'line', 'circle' (thesis presets) or a waypoint file"),
+            "path": declare(self, "path", "circle",
+                            description="'line', 'circle' (thesis presets; placed in the workspace of `model`) "
+                                        "or a waypoint file"),
             "speed": declare(self, "speed", 0.005, minimum=0.0, maximum=1.0,
                              description="path speed (m/s); 0: the preset's own"),
             "loop": declare(self, "loop", False, description="start over at the end"),
@@ -37,7 +41,7 @@ class PathNode(Node):
             "units": declare(self, "units", "m", choices=("m", "mm"), description="units of a waypoint file"),
         }
         try:
-            self.path = make_path(p["path"], p["speed"], p["loop"], p["units"], self.out.robot)
+            self.path = make_path(p["path"], p["speed"], p["loop"], p["units"], self.out.robot, self.out.model)
         except PathError as exc:
             raise ParameterError("path", p["path"], str(exc)) from None
         outside = ~self.out.workspace.contains(self.path.points)

@@ -148,15 +148,25 @@ def load_waypoints(path: str | Path, speed: float, loop: bool = False, units: st
 THESIS_SPEED = 0.005  # m/s
 
 
-def thesis_presets(robot: Robot | None = None) -> dict[str, Path3D]:
+def thesis_presets(robot: Robot | None = None, model: str | None = None) -> dict[str, Path3D]:
     """Line and circle presets inside the rig_3tube constant-curvature workspace (frame ctr_base).
 
-    On a robot with an RCM base they are the same curves about the tubes' port at the base's home
-    pose, given in frame `rcm` (where such a robot's targets live)."""
-    presets = {
-        "line": line([-0.020, -0.015, 0.055], [0.025, 0.020, 0.070], THESIS_SPEED, name="line"),
-        "circle": circle([0.010, 0.005, 0.060], 0.015, THESIS_SPEED, name="circle"),
-    }
+    model 'cosserat': curves of the same sizes (a 58.9 mm line, a 15 mm circle) placed inside the
+    rig's Cosserat workspace instead. The thesis' own reach z = 55-70 mm, above the 95th percentile
+    of the stable Cosserat tips (the tubes wind up and reach less high), and part of the circle no
+    stable equilibrium reaches (bench/cosserat_paths.py measures both). On a robot with an RCM base
+    they are the same curves about the tubes' port at the base's home pose, given in frame `rcm`
+    (where such a robot's targets live)."""
+    if model == "cosserat":
+        presets = {
+            "line": line([0.0137, 0.0245, 0.0535], [0.0296, -0.0316, 0.0621], THESIS_SPEED, name="line"),
+            "circle": circle([0.0198, -0.0103, 0.0528], 0.015, THESIS_SPEED, name="circle"),
+        }
+    else:
+        presets = {
+            "line": line([-0.020, -0.015, 0.055], [0.025, 0.020, 0.070], THESIS_SPEED, name="line"),
+            "circle": circle([0.010, 0.005, 0.060], 0.015, THESIS_SPEED, name="circle"),
+        }
     if robot is None or not robot.has_base:
         return presets
     from ctr_sim.kinematics.rcm_base import shaft_transform

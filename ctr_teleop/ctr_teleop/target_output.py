@@ -19,7 +19,7 @@ class TargetOutput:
     def __init__(self, node: Node):
         self.node = node
         self.robot = robot_parameter(node)
-        model = model_parameter(node, MODELS)
+        self.model = model = model_parameter(node, MODELS)
         self.clamp_enabled = declare(node, "clamp_to_workspace", True,
                                      description="move targets outside the reachable workspace to its nearest point")
         self.workspace = Workspace.for_robot(self.robot, model)
