@@ -177,8 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=0.005, help="target speed along the path (m/s)")
     ap.add_argument("--out", type=Path, default=Path("runs/demo"))
     ap.add_argument("--model", default="constant_curvature", choices=sorted(SHIPPED_FOR_MODEL),
-                    help="the simulated plant's model; 'cosserat': the rig's exact mechanics, its shipped policy "
-                         "and the snapping guard (path tracking there is not yet good: see docs/plant_and_model.md)")
+                    help="the simulated plant's model; 'cosserat': the rig's exact mechanics, its shipped policy, "
+                         "the snapping guard and paths placed inside its workspace (tracking there is not yet "
+                         "reliable: see docs/plant_and_model.md, 'The thesis paths on the exact mechanics')")
     ap.add_argument("--robot", default="rig_3tube",
                     help="robot description (name or file); rcm_3tube: the rig's tubes on an RCM base")
     args = ap.parse_args(argv)
