@@ -152,11 +152,11 @@ def thesis_presets(robot: Robot | None = None, model: str | None = None) -> dict
     """Line and circle presets inside the rig_3tube constant-curvature workspace (frame ctr_base).
 
     model 'cosserat': curves of the same sizes (a 58.9 mm line, a 15 mm circle) placed inside the
-    rig's Cosserat workspace instead. The thesis' own reach z = 55-70 mm, above the 95th percentile
-    of the stable Cosserat tips (the tubes wind up and reach less high), and part of the circle no
-    stable equilibrium reaches (bench/cosserat_paths.py measures both). On a robot with an RCM base
-    they are the same curves about the tubes' port at the base's home pose, given in frame `rcm`
-    (where such a robot's targets live)."""
+    rig's Cosserat workspace instead. The thesis' own run at z = 55-70 mm, above the 95th percentile
+    of the stable Cosserat tips, and through the top of the workspace near the tubes' axis, which no
+    stable equilibrium reaches (bench/cosserat_paths.py measures it; docs/cosserat_paths.png).
+    On a robot with an RCM base they are the same curves about the tubes' port at the base's home
+    pose, given in frame `rcm` (where such a robot's targets live)."""
     if model == "cosserat":
         presets = {
             "line": line([0.0137, 0.0245, 0.0535], [0.0296, -0.0316, 0.0621], THESIS_SPEED, name="line"),
