@@ -77,6 +77,18 @@ def test_goals_are_stable_equilibria_with_margin_and_plants_are_randomised():
     assert np.all(np.linalg.norm(core.tip - sol.position, axis=1) < 1e-12)  # holding still stays put
 
 
+def test_starts_are_stable_equilibria_too():
+    """Tubes at rest sit in a stable equilibrium: a resampled start whose cold solve is unstable (env 250
+    of seed 0 drew one, stability -0.17: every path from it to its goal crossed a fold) is drawn again."""
+    core = ReachCore(300, model="cosserat", seed=0, reset_mode="resample", robot="rig_3tube")
+    core.reset_envs(np.arange(300))
+    core.reset_envs(np.arange(300))  # a second episode each: 600 starts
+    assert np.all(core.stability >= core.cfg.stability_margin), np.sort(core.stability)[:3]
+    solo = ReachCore(1, model="cosserat", seed=250, reset_mode="resample", robot="rig_3tube")
+    solo.reset_envs([0])
+    assert solo.stability[0] >= solo.cfg.stability_margin
+
+
 def test_guard_keeps_commands_off_the_snap_and_holds_at_the_fold():
     guard = StabilityGuard(RIG, margin=0.1)
     q = SNAP_Q.copy()

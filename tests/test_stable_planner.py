@@ -104,17 +104,65 @@ def test_aligned_legs_pass_the_aligned_tubes_and_end_on_the_candidate(table):
     assert np.all(np.abs(end[:, 3:] - via[:, 3:]) <= np.pi + 1e-12)  # the short way round from aligned
 
 
+# ctr-eval's Cosserat target 31 of seed 1000: tubes wound 4.1 rad apart; by way of the stiffest tube's own
+# angle its two-leg plan took 90 steps, and the episode ended 21 mm off
+WOUND_31_Q = np.array([-0.2392, -0.1682, -0.0727, -1.828, 0.8655, 2.269])
+WOUND_31_GOAL = np.array([0.03755, -0.01508, 0.05439])
+
+
+def _two_leg_steps(q, via, end):
+    return np.max(np.abs(via - q) / STEP, axis=-1) + np.max(np.abs(end - via) / STEP, axis=-1)
+
+
+def test_aligned_legs_from_a_start_turn_the_tubes_together_the_fewest_steps(model, table):
+    """With the start given, the common angle is the one fewest steps away; turning every tube together
+    is a rigid rotation about the axis, so both legs pass the same equilibria (same stability, tips
+    rotated) as by way of the stiffest tube's angle."""
+    q = WOUND_31_Q
+    cand, _ = candidate_goals(table, RIG, q[None], WOUND_31_GOAL[None], 12)
+    cand = cand[0]
+    via0, end0 = aligned_legs(RIG, cand)
+    via, end = aligned_legs(RIG, cand, q[None], STEP)
+    assert np.all(np.ptp(via[:, 3:], axis=1) < 1e-12)
+    np.testing.assert_array_equal(via[:, :3], cand[:, :3])
+    np.testing.assert_allclose(wrap(end[:, 3:] - end0[:, 3:]), 0.0, atol=1e-9)  # the same equilibria
+    fewer, old = _two_leg_steps(q, via, end), _two_leg_steps(q, via0, end0)
+    assert np.all(fewer <= old + 1e-9)
+    assert np.max(old - fewer) > 20.0, (old, fewer)
+    # at the same fraction of either first leg the tubes' relative rotations and translations agree, so
+    # the equilibria do (stability equal, tips turned about the axis); likewise on the second legs
+    uz = uz0 = None
+    for t in np.linspace(0.0, 1.0, 61):
+        a = model.solve(q + t * (via - q), initial_guess=uz, n_points=None)
+        b = model.solve(q + t * (via0 - q), initial_guess=uz0, n_points=None)
+        uz, uz0 = a.uz0, b.uz0
+        np.testing.assert_allclose(a.stability, b.stability, atol=1e-6)
+        np.testing.assert_allclose(a.position[:, 2], b.position[:, 2], atol=1e-9)
+    for t in np.linspace(0.0, 1.0, 61):
+        a = model.solve(via + t * (end - via), initial_guess=uz, n_points=None)
+        b = model.solve(via0 + t * (end0 - via0), initial_guess=uz0, n_points=None)
+        uz, uz0 = a.uz0, b.uz0
+        np.testing.assert_allclose(a.stability, b.stability, atol=1e-6)
+    np.testing.assert_allclose(a.position, b.position, atol=1e-9)  # the candidate's tip, by either way
+
+
 def test_where_every_straight_path_folds_the_plan_goes_by_way_of_the_aligned_tubes(model, table):
     q, goal = WOUND_Q[None], WOUND_GOAL[None]
     straight = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1, two_leg=False)
     plan = plan_stable_goals(model, RIG, q, goal, STEP, table, margin=0.1)
     assert not straight.ok[0] or straight.error[0] > 10e-3
     assert plan.ok[0] and plan.error[0] < 3e-3, plan.error
-    assert np.ptp(plan.via[0, 3:]) < 1e-12 and not np.allclose(plan.via, plan.q_goal)  # aligned waypoint
-    ok1, least1, _, uz = follow_paths(model, q, plan.via, STEP, margin=0.1)
-    ok2, least2, tip, _ = follow_paths(model, plan.via, plan.q_goal, STEP, margin=0.1, uz0=uz)
-    assert ok1[0] and ok2[0] and min(least1[0], least2[0]) >= 0.1  # both legs snap-free
+    # aligned waypoint (rotations equal up to whole turns), the path's legs snap-free on the model
+    assert np.ptp(wrap(plan.via[0, 3:] - plan.via[0, 3])) < 1e-9 and not np.allclose(plan.via, plan.q_goal)
+    x, uz = q, None
+    for w in plan.waypoints[0]:
+        ok, least, tip, uz = follow_paths(model, x, w[None], STEP, margin=0.1, uz0=uz)
+        assert ok[0] and least[0] >= 0.1
+        x = w[None]
     np.testing.assert_allclose(np.linalg.norm(tip[0] - goal[0]), plan.error[0], atol=1e-9)
+    np.testing.assert_array_equal(plan.waypoints[0, -1], plan.q_goal[0])
+    steps = np.sum(np.max(np.abs(np.diff(np.r_[q, plan.waypoints[0]], axis=0)) / STEP, axis=1))
+    np.testing.assert_allclose(plan.steps[0], steps)
 
 
 def test_guard_starts_from_the_equilibrium_the_tubes_are_on(model):
@@ -147,6 +195,44 @@ def test_hybrid_follows_a_two_leg_plan_to_a_goal_no_straight_path_reaches():
     start = np.linalg.norm(core.goal - core.tip, axis=1)[0]
     r = protocols.run_episodes(ctrl, core, 1e-3, 100)
     assert start > 50e-3 and r["errors"][0] < 1e-3, (start, r["errors"])
+    assert core.snaps.sum() == 0
+
+
+# ctr-eval's Cosserat targets 464 and 398 (seed 0): every straight path and every route that turns and
+# translates at once fold; from 464 the tubes must be aligned where they are, then translated, and from
+# 398 (tube 1 wound 5 rad from tube 2) aligned the short way round; both ended 4-80 mm off before
+ALIGN_IN_PLACE_Q = np.array([-0.23568292725456483, -0.15856074441847154, -0.06742025060660296,
+                             2.6187785619770896, -0.749365408564886, 0.5571151152502267])
+ALIGN_IN_PLACE_GOAL = np.array([0.006982081737455598, 0.027187756596688678, 0.05001631768961077])
+WRAPPED_Q = np.array([-0.2633616895036347, -0.12472974451151805, -0.0713484657932919,
+                      2.4975169456837314, -2.493743519532123, -2.322026644177532])
+WRAPPED_GOAL = np.array([-0.014399627433390507, -0.0548158134915617, 0.0442542100654205])
+
+
+def test_routes_by_way_of_the_aligned_tubes_align_in_place_or_the_short_way_round(model, table):
+    plan = plan_stable_goals(model, RIG, ALIGN_IN_PLACE_Q[None], ALIGN_IN_PLACE_GOAL[None], STEP, table,
+                             margin=0.1, candidates=32)
+    assert plan.ok[0] and plan.error[0] < 2e-3, plan.error
+    first = plan.waypoints[0, 0]
+    np.testing.assert_allclose(first[:3], ALIGN_IN_PLACE_Q[:3])  # aligned where the tubes are ...
+    assert np.ptp(wrap(first[3:] - first[3])) < 1e-9 and not np.allclose(first[3:], ALIGN_IN_PLACE_Q[3:])
+    np.testing.assert_allclose(plan.waypoints[0, 1, 3:], first[3:])  # ... then translated, still aligned
+    plan = plan_stable_goals(model, RIG, WRAPPED_Q[None], WRAPPED_GOAL[None], STEP, table, margin=0.1,
+                             candidates=128)
+    assert plan.ok[0] and plan.error[0] < 5e-3, plan.error  # the fixture's table is a tenth of the hybrid's
+    turn = plan.via[0, 3:] - WRAPPED_Q[3:]
+    assert np.all(np.abs(turn) <= np.pi + 1e-9), turn  # each tube the short way round
+    assert np.ptp(wrap(plan.via[0, 3:] - plan.via[0, 3])) < 1e-9 and np.ptp(plan.via[0, 3:]) > 6.0
+
+
+@pytest.mark.parametrize("q, goal", [(ALIGN_IN_PLACE_Q, ALIGN_IN_PLACE_GOAL), (WRAPPED_Q, WRAPPED_GOAL)],
+                         ids=["align_in_place", "wrapped"])
+def test_hybrid_follows_a_three_leg_route_from_wound_tubes(q, goal):
+    ctrl = GuardedController(HybridController(PolicyController.from_dir(COSSERAT_POLICY)), 0.1)
+    core = protocols.make_core(ctrl, 1, 0, {"model": "cosserat"}, max_steps=100)
+    core.reset_envs(np.arange(1), start=q[None], goal=goal[None])
+    r = protocols.run_episodes(ctrl, core, 1e-3, 100)
+    assert r["errors"][0] < 1e-3, r["errors"]
     assert core.snaps.sum() == 0
 
 

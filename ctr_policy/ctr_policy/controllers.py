@@ -438,7 +438,7 @@ class HybridController(Controller):
     the robot moves there in a straight joint-space line, which gets round what stalled the policy
     (a bounded joint at its limit with the goal the long way round), and the refinement finishes.
     On the Cosserat model every goal farther than `switch` is planned at once, snap-free
-    (ctr_policy.stable_planner: a straight path, or two by way of the aligned tubes, checked on the
+    (ctr_policy.stable_planner: a straight path, or legs by way of the aligned tubes, checked on the
     model's branch with `margin`): the policy's own moves cross folds (the tubes snap), and behind the
     stability guard it stalls. Such a plan is taken only if it ends at most half as far from the goal
     as the tip is; it hands over to the refinement at `handover` (the refinement's last steps land
@@ -474,8 +474,9 @@ class HybridController(Controller):
         self._planned = np.zeros(0, dtype=bool)  # rows moving to their plan
         self._resumed = np.zeros(0, dtype=bool)  # planned rows back on their plan after a stalled handover
         self._handed = np.zeros(0, dtype=np.int64)  # calls a planned row has been refined short of its plan's end
-        self._leg = np.zeros(0, dtype=bool)  # planned rows on the first leg of a two-leg plan (to its waypoint)
-        self._final: np.ndarray | None = None  # (N, n_joints) the last leg's joint goal of a two-leg plan
+        self._leg = np.zeros(0, dtype=bool)  # planned rows on a leg before their plan's last (to a waypoint)
+        self._queue: np.ndarray | None = None  # (N, WAYPOINTS, n_joints) a Cosserat plan's waypoints, goal last
+        self._wp = np.zeros(0, dtype=np.int64)  # the waypoint each planned row moves to
         self._tried = np.zeros(0, dtype=bool)  # rows planned once on this goal (no second plan)
         self.press_steps = press_steps
         self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
@@ -489,7 +490,8 @@ class HybridController(Controller):
             self._since, self._latched = np.zeros(len(err), dtype=np.int64), np.zeros(len(err), dtype=bool)
             self._planned, self._tried = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=bool)
             self._resumed, self._handed = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=np.int64)
-            self._leg, self._final = np.zeros(len(err), dtype=bool), np.zeros_like(state.q)
+            self._leg, self._wp = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=np.int64)
+            self._queue = None
             self._plan = np.zeros_like(state.q)
         new = np.linalg.norm(state.goal - self._goal, axis=1) > self.goal_jump
         self._goal[new] = state.goal[new]
@@ -550,9 +552,9 @@ class HybridController(Controller):
         # there (to a twentieth of a step: measured joints carry noise): the refinement takes over, also
         # where the plant is not the model and the plan's tip is off the goal
         arrived = self._planned & (np.max(np.abs(state.q - self._plan) / limits.step, axis=1) < 0.05)
-        # at a two-leg plan's waypoint the second leg starts
+        # at a waypoint of a plan the next leg starts
         leg = arrived & self._leg
-        self._plan[leg], self._leg[leg] = self._final[leg], False
+        self._next_leg(np.flatnonzero(leg), state.q, limits.step)
         arrived &= ~leg
         self._planned &= ~arrived
         self._resumed &= ~arrived
@@ -583,20 +585,28 @@ class HybridController(Controller):
                                      self._table, margin=self.margin, candidates=self.candidates,
                                      ensemble=self._ensemble)
             # a plan is worth its detour only if it ends much nearer the goal than the tip is now; where none
-            # does, more candidates (a goal where the table is sparse: 32 ended 42.9 mm off, 128 4.6 mm)
+            # does, or the best ends farther than `handover`, more candidates (a goal where the table is
+            # sparse: 32 ended 42.9 mm off, 128 4.6 mm; from wound tubes the route by way of the aligned
+            # ones 1.2 mm off against 23.7 mm straight) and the nearer plan
             qg, ok = plan.via, plan.ok & (plan.error < 0.5 * err[rows])
             for more in (4, 16):
-                redo = np.flatnonzero(~ok)
+                redo = np.flatnonzero(~ok | (plan.error > self.handover))
                 if redo.size == 0:
                     break
                 p2 = plan_stable_goals(model, limits.robot, state.q[rows[redo]], state.goal[rows[redo]],
                                        limits.step, self._table, margin=self.margin,
                                        candidates=more * self.candidates, ensemble=self._ensemble)
-                for name in ("q_goal", "via", "error", "ok"):
-                    getattr(plan, name)[redo] = getattr(p2, name)
-                ok[redo] = p2.ok & (p2.error < 0.5 * err[rows[redo]])
-            self._final[rows[ok]] = plan.q_goal[ok]
-            self._leg[rows] = ok & np.any(plan.via != plan.q_goal, axis=1)
+                take = p2.ok & (p2.error < 0.5 * err[rows[redo]]) & (~ok[redo] | (p2.error < plan.error[redo]))
+                for name in ("q_goal", "via", "error", "ok", "waypoints"):
+                    getattr(plan, name)[redo[take]] = getattr(p2, name)[take]
+                ok[redo[take]] = True
+            if self._queue is None:
+                self._queue = np.repeat(state.q[:, None], plan.waypoints.shape[1], axis=1)
+            self._queue[rows[ok]] = plan.waypoints[ok]
+            self._wp[rows[ok]] = -1
+            self._leg[rows] = ok
+            self._next_leg(rows[ok], state.q, limits.step)
+            qg = self._plan[rows]
         else:
             rows = np.flatnonzero(want & ~self._tried)
             if rows.size == 0:
@@ -609,6 +619,17 @@ class HybridController(Controller):
         self._planned[rows[ok]] = True
         self._resumed[rows] = False
         self._tried[rows] = True
+
+    def _next_leg(self, rows: np.ndarray, q: np.ndarray, step: np.ndarray) -> None:
+        """Rows at a waypoint of their plan (or starting it) move to the next one not where they are."""
+        for r in rows:
+            last = self._queue.shape[1] - 1
+            k = self._wp[r] + 1
+            while k < last and np.max(np.abs(q[r] - self._queue[r, k]) / step) < 0.05:
+                k += 1
+            self._wp[r] = k
+            self._plan[r] = self._queue[r, k]
+            self._leg[r] = k < last
 
     def reset(self) -> None:
         self.dls.reset()

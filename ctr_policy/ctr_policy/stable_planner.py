@@ -16,8 +16,11 @@ the goal, 25 steps (median) away: a refinement on the measured tip finishes from
 
 From some starts (tubes wound far round each other) every straight path near the goal folds or ends
 on another equilibrium (in ctr-eval's 200 seed-0 targets: one, whose best straight path ended 40 mm
-off). Those rows also try two legs per candidate, by way of the aligned tubes at the candidate's
-translations (`aligned_legs`), each leg checked from the branch the one before arrives on.
+off). Those rows also try routes by way of the aligned tubes (`aligned_routes`): to the aligned tubes
+at the candidate's translations, or first aligned where the tubes are and then translated, the tubes
+unwound or each turned the short way round, then out to the candidate; each leg is checked from the
+branch the one before arrives on. Turning every tube together is a rigid rotation of the robot about
+its axis, so the common angle of the aligned tubes is the one fewest steps away.
 """
 
 from __future__ import annotations
@@ -30,19 +33,23 @@ from ctr_description import Robot
 from ctr_sim.stability_guard import SNAP_JUMP
 from ctr_sim.workspace import Workspace
 
+WAYPOINTS = 3  # joint waypoints of a plan, its goal last (a shorter plan starts with copies of its start)
+
 
 @dataclass(frozen=True)
 class StablePlan:
     """Per row: the joint goal (N, n_joints), its model tip's distance from the goal (N,) m, the control
-    steps to get there (N,), whether a snap-free path was found (N,) bool (else q_goal = q), and the
-    waypoint the path passes first (N, n_joints): q_goal for a straight path, the aligned tubes for a
-    two-leg one (`aligned_legs`)."""
+    steps to get there (N,), whether a snap-free path was found (N,) bool (else q_goal = q), the
+    waypoints the path passes in order (N, WAYPOINTS, n_joints), q_goal last, a straight path's or a
+    two-leg one's led by copies of the start q, and the first of them that is not q (N, n_joints):
+    q_goal for a straight path, the aligned tubes for one by way of them (`aligned_legs`)."""
 
     q_goal: np.ndarray
     error: np.ndarray
     steps: np.ndarray
     ok: np.ndarray
     via: np.ndarray
+    waypoints: np.ndarray
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -67,12 +74,23 @@ def candidate_goals(table: Workspace, robot: Robot, q: np.ndarray, goal: np.ndar
     return cand, dist
 
 
-def aligned_legs(robot: Robot, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def aligned_legs(robot: Robot, cand: np.ndarray, q: np.ndarray | None = None,
+                 step: np.ndarray | None = None, wrapped: bool = False,
+                 grid: int = 129) -> tuple[np.ndarray, np.ndarray]:
     """Two-leg alternatives to the candidates cand (..., n_joints): a waypoint with the candidate's
-    translations and every tube turned as the stiffest (aligned tubes: a single equilibrium, whatever
+    translations and every tube turned to one common angle (aligned tubes: a single equilibrium, whatever
     the history), then the candidate with each rotation relative to the stiffest taken the short way
     round from there, the path a cold solve's continuation follows. Where the straight path from the
-    tubes' branch folds, or its branch ends elsewhere, this one often does not."""
+    tubes' branch folds, or its branch ends elsewhere, this one often does not.
+
+    Without q the common angle is the stiffest tube's at the candidate. With the start q (broadcast
+    against cand) and the per-step limits `step`, it is the angle (and the end the whole turn of the
+    tubes together) that makes the two legs fewest control steps: turning all tubes together is a rigid
+    rotation of the robot about its axis, so neither leg's equilibria or stability depend on it, but
+    from wound tubes the stiffest tube's own angle can be turns away (90 steps of a 100-step episode).
+    wrapped: each tube is aligned the short way round (whole turns apart: the same tubes' base
+    angles, at most half a turn each) instead of unwinding the turns between them; from some wound
+    starts only one of the two keeps off the folds."""
     n = robot.n_tubes
     rot = slice(robot.n_joints - n, robot.n_joints)
     ref = int(np.argmax(robot.bending_stiffnesses))
@@ -81,7 +99,79 @@ def aligned_legs(robot: Robot, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray
     end, via = cand.copy(), cand.copy()
     end[..., rot] = a_ref + wrap(a - a_ref)
     via[..., rot] = a_ref
+    if q is None or step is None:
+        return via, end
+    step = np.asarray(step, dtype=float)
+    q = np.broadcast_to(q, cand.shape)
+    s_rot = step[rot]
+    # the first leg's translation steps bound it from below whatever the angle
+    trans = np.max(np.abs(cand[..., :rot.start] - q[..., :rot.start]) / step[:rot.start], axis=-1, initial=0.0)
+    best_cost = np.full(cand.shape[:-1], np.inf)
+    best_a, best_turn = np.zeros(cand.shape[:-1]), np.zeros(cand.shape[:-1])
+    a0, e0 = q[..., rot], end[..., rot]
+    # wrapped, a whole turn of the end moves the best common angle with it: no turn to choose
+    for turn in ((0.0,) if wrapped else (-2.0 * np.pi, 0.0, 2.0 * np.pi)):
+        e = e0 + turn
+        lo = e.min(axis=-1) - np.pi if wrapped else np.minimum(a0.min(axis=-1), e.min(axis=-1))
+        hi = e.max(axis=-1) + np.pi if wrapped else np.maximum(a0.max(axis=-1), e.max(axis=-1))
+        c = lo[..., None] + np.linspace(0.0, 1.0, grid) * (hi - lo)[..., None]  # (..., grid) common angles
+        d1 = c[..., None] - a0[..., None, :]
+        leg1 = np.max(np.abs(wrap(d1) if wrapped else d1) / s_rot, axis=-1)
+        leg2 = np.max(np.abs(e[..., None, :] - c[..., None]) / s_rot, axis=-1)
+        cost = np.maximum(leg1, trans[..., None]) + leg2
+        k = np.argmin(cost, axis=-1)
+        pick = np.take_along_axis(cost, k[..., None], axis=-1)[..., 0]
+        better = pick < best_cost
+        best_cost = np.where(better, pick, best_cost)
+        best_a = np.where(better, np.take_along_axis(c, k[..., None], axis=-1)[..., 0], best_a)
+        best_turn = np.where(better, turn, best_turn)
+    c = best_a[..., None]
+    via[..., rot] = a0 + wrap(c - a0) if wrapped else np.broadcast_to(c, a0.shape)
+    # the second leg turns each tube from the aligned tubes as in the unwrapped frame
+    end[..., rot] = via[..., rot] + (e0 + best_turn[..., None] - c)
     return via, end
+
+
+def aligned_routes(robot: Robot, cand: np.ndarray, q: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Routes to the candidates cand (N, C, n_joints) from q (N, n_joints) by way of the aligned tubes
+    (`aligned_legs`), as waypoints (N, 4C, WAYPOINTS, n_joints): unwound or wrapped, each straight to
+    the aligned tubes at the candidate's translations or first aligned where the tubes are and then
+    translated (from wound tubes a move that turns and translates at once can fold where the two apart
+    do not)."""
+    nt = robot.n_joints - robot.n_tubes
+    routes = []
+    for wrapped in (False, True):
+        v, e = aligned_legs(robot, cand, q[:, None], step, wrapped=wrapped)
+        start = np.broadcast_to(q[:, None], cand.shape)
+        routes.append(np.stack([start, v, e], axis=2))
+        in_place = v.copy()
+        in_place[..., :nt] = start[..., :nt]
+        routes.append(np.stack([in_place, v, e], axis=2))
+    return np.concatenate(routes, axis=1)
+
+
+def follow_chain(model, q: np.ndarray, waypoints: np.ndarray, step: np.ndarray, margin: float,
+                 params: dict[str, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`follow_paths` leg by leg from q (M, n_joints) through waypoints (M, W, n_joints), each leg from
+    the branch the one before arrives on (the first from the cold solve at q): whether every leg stays
+    snap-free, the tip where the last ends (M, 3), the twist there and at the waypoint before the last
+    (M, n) (to re-check a changed last leg from)."""
+    ok = np.ones(len(q), dtype=bool)
+    x, uz, before = q, None, None
+    for w in range(waypoints.shape[1]):
+        before = uz
+        o, _, tip, uz = follow_paths(model, x, waypoints[:, w], step, margin, uz0=uz, params=params)
+        ok &= o
+        x = waypoints[:, w]
+    return ok, tip, uz, before
+
+
+def chain_steps(q: np.ndarray, waypoints: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Control steps along q (..., n_joints) -> waypoints (..., W, n_joints), leg by leg."""
+    start = np.broadcast_to(q[..., None, :], (*waypoints.shape[:-2], 1, waypoints.shape[-1]))
+    legs = np.diff(np.concatenate([start, waypoints], axis=-2), axis=-2)
+    return np.sum(np.max(np.abs(legs) / step, axis=-1), axis=-1)
 
 
 def follow_paths(model, q_from: np.ndarray, q_to: np.ndarray, step: np.ndarray, margin: float,
@@ -165,7 +255,7 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     ensemble: tube parameters of K plants (Cosserat.solve's keys, each (K, n), the first the nominal
     one, e.g. StabilityGuard's): a path must stay off the folds of all of them; it ends where the first
     plant's branch ends. two_leg: where no straight path ends within `tolerance` of the goal, try the
-    candidates by way of the aligned tubes too (`aligned_legs`; robots with unbounded rotations).
+    candidates by way of the aligned tubes too (`aligned_routes`; robots with unbounded rotations).
     polish: the chosen end is moved nearer the goal on the model (`polish_goals`; one plant only) and
     kept if its path is still snap-free."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -184,55 +274,50 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     ok = ok.reshape(N, candidates, K).all(axis=2)
     dist = np.linalg.norm(tip.reshape(N, candidates, K, 3)[:, :, 0] - goal[:, None], axis=2)
     steps = np.max(np.abs(cand - q[:, None]) / step, axis=2)
-    via = cand.copy()
+    wps = np.repeat(q[:, None, None], candidates, axis=1).repeat(WAYPOINTS, axis=2)
+    wps[:, :, -1] = cand
     # rows no straight path brings within `tolerance`: the candidates by way of the aligned tubes too
     far = np.flatnonzero(np.min(np.where(ok, dist, np.inf), axis=1) > tolerance)
     if two_leg and far.size and all(r is None for r in robot.limits.rotation):
-        v, e = aligned_legs(robot, cand[far])
-        start2 = np.repeat(q[far], candidates * K, axis=0)
-        v2, e2 = np.repeat(v.reshape(-1, nj), K, axis=0), np.repeat(e.reshape(-1, nj), K, axis=0)
-        p2 = None if params is None else {k: x[:len(start2)] for k, x in params.items()}
-        ok1, _, _, uz1 = follow_paths(model, start2, v2, step, margin, params=p2)
-        # on from the branch leg one arrives on (wound tubes can stay wound at aligned proximal rotations)
-        ok2, _, tip2, _ = follow_paths(model, v2, e2, step, margin, uz0=uz1, params=p2)
-        ok_v = (ok1 & ok2).reshape(len(far), candidates, K).all(axis=2)
-        dist_v = np.linalg.norm(tip2.reshape(len(far), candidates, K, 3)[:, :, 0] - goal[far, None], axis=2)
-        steps_v = (np.max(np.abs(v - q[far, None]) / step, axis=2) + np.max(np.abs(e - v) / step, axis=2))
-        cand, via = np.concatenate([cand, cand], axis=1), np.concatenate([via, via], axis=1)
-        cand[far, candidates:], via[far, candidates:] = e, v
-        ok = np.concatenate([ok, np.zeros_like(ok)], axis=1)
-        ok[far, candidates:] = ok_v
-        dist = np.concatenate([dist, np.full_like(dist, np.inf)], axis=1)
-        dist[far, candidates:] = dist_v
-        steps = np.concatenate([steps, steps], axis=1)
-        steps[far, candidates:] = steps_v
+        routes = aligned_routes(robot, cand[far], q[far], step)  # (F, R, WAYPOINTS, nj)
+        R = routes.shape[1]
+        start2 = np.repeat(q[far], R * K, axis=0)
+        w2 = np.repeat(routes.reshape(-1, WAYPOINTS, nj), K, axis=0)
+        p2 = None if params is None else {k: np.tile(v[:K], (len(start2) // K, 1)) for k, v in params.items()}
+        ok2, tip2, _, _ = follow_chain(model, start2, w2, step, margin, params=p2)
+        ok2 = ok2.reshape(len(far), R, K).all(axis=2)
+        dist2 = np.linalg.norm(tip2.reshape(len(far), R, K, 3)[:, :, 0] - goal[far, None], axis=2)
+        wps = np.concatenate([wps, np.repeat(wps[:, :1], R, axis=1)], axis=1)
+        wps[far, candidates:] = routes
+        ok = np.concatenate([ok, np.zeros((N, R), dtype=bool)], axis=1)
+        ok[far, candidates:] = ok2
+        dist = np.concatenate([dist, np.full((N, R), np.inf)], axis=1)
+        dist[far, candidates:] = dist2
+        steps = np.concatenate([steps, np.zeros((N, R))], axis=1)
+        steps[far, candidates:] = chain_steps(q[far, None], routes, step)
     # the fewest steps among the paths that arrive near the goal (within the nearest arrival + tolerance)
     near = ok & (dist <= np.min(np.where(ok, dist, np.inf), axis=1, keepdims=True) + tolerance)
     cost = np.where(near, steps, np.inf)
     best = np.argmin(cost, axis=1)
     rows = np.arange(N)
     found = ok.any(axis=1)
-    q_goal = np.where(found[:, None], cand[rows, best], q)
+    wps = np.where(found[:, None, None], wps[rows, best], q[:, None])
     error = np.where(found, dist[rows, best], np.inf)
-    via = np.where(found[:, None], via[rows, best], q)
     n_steps = np.where(found, steps[rows, best], 0.0)
     if polish and K == 1:
-        # the chosen path again, to its end's branch; its end polished on the model, the path re-checked
+        # the chosen path again, to its end's branch; its end polished on the model, the last leg re-checked
         f = np.flatnonzero(found & (error > 5e-5))
         if f.size:
-            ok1, _, _, uz1 = follow_paths(model, q[f], via[f], step, margin)
-            ok2, _, _, uz2 = follow_paths(model, via[f], q_goal[f], step, margin, uz0=uz1)
-            qp, _, ep = polish_goals(model, robot, q_goal[f], uz2, goal[f], step, margin)
-            straight = np.all(via[f] == q_goal[f], axis=1)
-            legs_from = np.where(straight[:, None], q[f], via[f])
-            okp, _, tipp, _ = follow_paths(model, legs_from, qp, step, margin,
-                                           uz0=np.where(straight[:, None], model.solve(
-                                               q[f], n_points=None).uz0, uz1))
-            better = ok1 & ok2 & okp & (np.linalg.norm(tipp - goal[f], axis=1) < error[f]) & (ep < error[f])
+            ok1, _, uz_end, uz_before = follow_chain(model, q[f], wps[f], step, margin)
+            qp, _, ep = polish_goals(model, robot, wps[f, -1], uz_end, goal[f], step, margin)
+            okp, _, tipp, _ = follow_paths(model, wps[f, -2], qp, step, margin, uz0=uz_before)
+            better = ok1 & okp & (np.linalg.norm(tipp - goal[f], axis=1) < error[f]) & (ep < error[f])
             b = f[better]
-            q_goal[b] = qp[better]
+            wps[b, -1] = qp[better]
             error[b] = np.linalg.norm(tipp[better] - goal[b], axis=1)
-            via[b[straight[better]]] = q_goal[b[straight[better]]]
-            n_steps[b] = np.max(np.abs(via[b] - q[b]) / step, axis=1) + np.where(
-                straight[better], 0.0, np.max(np.abs(q_goal[b] - via[b]) / step, axis=1))
-    return StablePlan(q_goal, error, n_steps, found, via)
+            n_steps[b] = chain_steps(q[b], wps[b], step)
+    q_goal = wps[:, -1].copy()
+    # the first waypoint the path moves to
+    moved = np.any(wps != q[:, None], axis=2)
+    first = np.where(moved.any(axis=1), np.argmax(moved, axis=1), WAYPOINTS - 1)
+    return StablePlan(q_goal, error, n_steps, found, wps[rows, first].copy(), wps)

@@ -282,9 +282,14 @@ class ReachCore:
                 self.params["EI"][i] = self.robot.bending_stiffnesses * rng.uniform(1 - p, 1 + p, self.nt)
                 if self._branches:
                     self.params["GJ"][i] = self.robot.torsional_stiffnesses * rng.uniform(1 - p, 1 + p, self.nt)
-            goal_q[k] = self._stable_goal(i, rng) if self._branches and goal is None else self._sample(rng)[0]
+            if self._branches and goal is None:
+                goal_q[k], sol = self._stable_draw(i, rng, "goal")
+                self.goal[i] = sol.position[0]
+            else:
+                goal_q[k] = self._sample(rng)[0]
             if cfg.reset_mode == "resample" or not self.started[i]:
-                self.q[i] = self._sample(rng)[0]
+                # on the Cosserat model the tubes start at rest: in a stable equilibrium, as goals are
+                self.q[i] = self._stable_draw(i, rng, "start")[0] if self._branches else self._sample(rng)[0]
                 fresh[k] = True
             fresh[k] |= start is not None
             self.started[i] = True
@@ -315,16 +320,17 @@ class ReachCore:
             q[:, ~self.active] = self.held[~self.active]
         return q
 
-    def _stable_goal(self, i: int, rng: np.random.Generator, tries: int = 50) -> np.ndarray:
-        """A feasible q whose cold Cosserat equilibrium on environment i's plant is stable with margin;
-        sets the goal to its tip. The equilibrium is the one continuation from the aligned tubes reaches."""
+    def _stable_draw(self, i: int, rng: np.random.Generator, what: str, tries: int = 50):
+        """A feasible q (n_joints,) whose cold Cosserat equilibrium on environment i's plant is stable with
+        margin, and that solution: the equilibrium continuation from the aligned tubes reaches (goals are
+        its tips; a start is where tubes at rest can be: a rare draw's cold solve is unstable, and from
+        there every path to a goal crosses a fold)."""
         for _ in range(tries):
-            qg = self._sample(rng)
-            sol = self.solve(qg, np.array([i]))
+            q = self._sample(rng)
+            sol = self.solve(q, np.array([i]))
             if sol.converged[0] and sol.stability[0] >= self.cfg.stability_margin:
-                self.goal[i] = sol.position[0]
-                return qg[0]
-        raise RuntimeError(f"no stable goal in {tries} draws: is stability_margin "
+                return q[0], sol
+        raise RuntimeError(f"no stable {what} in {tries} draws: is stability_margin "
                            f"({self.cfg.stability_margin}) too large for {self.robot.name}?")
 
     def _measure(self, idx: np.ndarray) -> None:
