@@ -62,3 +62,39 @@ def test_feedback_dls_converges_on_a_perturbed_plant_where_model_gauss_newton_do
     assert new["fraction_under_stop"] >= 0.9, new
     assert new["median_error_mm"] < 0.05
     assert old["median_error_mm"] > 0.1, old  # the model's solution, not the measured tip's
+
+
+def test_the_refinement_model_follows_the_branch_the_tubes_are_on():
+    """The inner tube turned 0 -> 130 deg (tests/test_tip_estimator.py: there a cold solve is another
+    equilibrium, 76 mm away): the feedback refinement's Jacobian is the followed branch's, not the cold
+    solve's, and its step from there moves the tip on that branch towards the goal."""
+    from ctr_description import load_robot
+    from ctr_policy.control_state import ControlLimits, ControlState
+    from ctr_sim.kinematics import Cosserat
+
+    robot = load_robot("rig_3tube")
+    model = Cosserat(robot, warm_start=False)
+    limits = ControlLimits(robot, SCALE)
+    ctrl = FeedbackDLSController(inner_iterations=4)
+    q = np.array([[-0.2529, -0.1501, -0.0625, 0.0, 0.0, 0.0]])
+    uz = None
+    for a in np.radians(np.arange(0.0, 131.0, 10.0)):
+        q[0, 3] = a
+        ctrl.track(model, q)
+        uz = model.solve(q, initial_guess=uz, n_points=None).uz0  # the chain of followed solves
+    np.testing.assert_allclose(ctrl.branch.twists, uz, atol=1e-9)
+    h = np.where(np.arange(6) < 3, 1e-6, 1e-5)
+    probes = np.concatenate([q + np.diag(h), q - np.diag(h)])
+    p = model.solve(probes, initial_guess=np.repeat(uz, 12, axis=0), n_points=None).position
+    on_branch = ((p[:6] - p[6:]) / (2 * h)[:, None]).T
+    np.testing.assert_allclose(ctrl.jacobian(model, limits, q, ctrl.branch.twists)[0], on_branch, rtol=1e-6,
+                               atol=1e-9)
+    cold = ctrl.jacobian(model, limits, q)[0]
+    assert np.linalg.norm((cold - on_branch) * SCALE) > 0.3 * np.linalg.norm(on_branch * SCALE)
+    tip = model.solve(q, initial_guess=uz, n_points=None).position
+    goal = tip + np.array([[1e-3, -1e-3, 0.5e-3]])
+    for _ in range(4):  # the plant: the model, following its branch
+        q = q + ctrl.delta(ControlState(q, tip, goal), model, limits)
+        sol = model.solve(q, initial_guess=uz, n_points=None)
+        uz, tip = sol.uz0, sol.position
+    assert np.linalg.norm(goal - tip) < 1e-5, np.linalg.norm(goal - tip)

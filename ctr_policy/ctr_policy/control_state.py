@@ -32,6 +32,12 @@ class ControlState:
         f = lambda a: np.asarray(a, dtype=float)[None]  # noqa: E731
         return cls(f(q), f(tip), f(goal), None if goal_velocity is None else f(goal_velocity))
 
+    def rows(self, which: np.ndarray) -> ControlState:
+        """The state of some rows (a boolean mask or indices) only."""
+        pick = lambda a: None if a is None else a[which]  # noqa: E731
+        return ControlState(self.q[which], self.tip[which], self.goal[which], pick(self.goal_velocity),
+                            pick(self.steps))
+
     @property
     def error(self) -> np.ndarray:
         """Goal minus measured tip (N, 3), metres."""

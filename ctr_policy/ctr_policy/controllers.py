@@ -50,11 +50,15 @@ def translation_mask(robot: Robot) -> np.ndarray:
     return mask
 
 
-def numerical_jacobian(model, q: np.ndarray, h_trans: float = 1e-6, h_rot: float = 1e-5) -> np.ndarray:
+def numerical_jacobian(model, q: np.ndarray, h_trans: float = 1e-6, h_rot: float = 1e-5,
+                       twists: np.ndarray | None = None) -> np.ndarray:
     """Position Jacobians (N, 3, n_joints) of the tip by central differences, one batched FK call.
 
     Steps h_trans on translations and h_rot on rotations, read off the model's robot (with an RCM
-    base q = [ψ, φ, θ, r, β, α]); without one on the model, the first half of q are translations."""
+    base q = [ψ, φ, θ, r, β, α]); without one on the model, the first half of q are translations.
+    twists (N, n): on the Cosserat model every probe of a row starts Newton from the row's twist u_z(0),
+    so the Jacobian is the one of the branch the tubes follow (a batch is otherwise solved cold, and
+    where the tubes are wound a cold solve can be another equilibrium, centimetres away)."""
     q = np.atleast_2d(q)
     nj = q.shape[1]
     robot = getattr(model, "robot", None)
@@ -64,7 +68,11 @@ def numerical_jacobian(model, q: np.ndarray, h_trans: float = 1e-6, h_rot: float
         h = np.array([h_trans] * (nj // 2) + [h_rot] * (nj // 2))
     d = np.eye(nj) * h
     qq = np.concatenate([q[:, None, :] + d[None], q[:, None, :] - d[None]], axis=1)
-    p = model.tip_position(qq.reshape(-1, nj)).reshape(q.shape[0], 2 * nj, 3)
+    if twists is None:
+        p = model.tip_position(qq.reshape(-1, nj))
+    else:
+        p = model.solve(qq.reshape(-1, nj), initial_guess=np.repeat(twists, 2 * nj, axis=0), n_points=None).position
+    p = p.reshape(q.shape[0], 2 * nj, 3)
     return ((p[:, :nj] - p[:, nj:]) / (2 * h)[None, :, None]).transpose(0, 2, 1)
 
 
@@ -152,9 +160,11 @@ class DLSController(Controller):
         self.active_joints = active_joints  # ReachConfig's: 'base' (proximal) and 'tubes' hold the others
         self._masks: dict[str, np.ndarray] = {}
 
-    def jacobian(self, model: KinematicModel, limits: ControlLimits, q: np.ndarray) -> np.ndarray:
-        """The model's position Jacobians (N, 3, n_joints), held joints' columns zero (they never move)."""
-        J = numerical_jacobian(model, q)
+    def jacobian(self, model: KinematicModel, limits: ControlLimits, q: np.ndarray,
+                 twists: np.ndarray | None = None) -> np.ndarray:
+        """The model's position Jacobians (N, 3, n_joints), held joints' columns zero (they never move);
+        twists: each row's branch on the Cosserat model (numerical_jacobian)."""
+        J = numerical_jacobian(model, q, twists=twists)
         if self.active_joints == "all":
             return J
         robot = limits.robot
@@ -213,35 +223,55 @@ class FeedbackDLSController(DLSController):
     iterations (Gauss-Newton within one step's limits) use the measured tip moved by the model's
     predicted change plus D's: they refine where the plant is like the model, and every outer
     step starts again from the measurement, so the loop converges to the measured tip on a plant
-    the model gets wrong. It keeps state between calls (one row per environment of the batch).
+    the model gets wrong. With `chord` they keep the step's Jacobian. It keeps state between calls
+    (one row per environment of the batch).
     """
 
     name = "dls_feedback"
 
     def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
-                 settings: EstimatorSettings | None = None, active_joints: str = "all"):
+                 settings: EstimatorSettings | None = None, active_joints: str = "all", chord: bool = True):
         super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
         self.estimator = JacobianEstimator(settings)
+        # inner iterations reuse the step's (corrected) Jacobian, a chord method: on the Cosserat model a
+        # Jacobian is 7 solves, and 4 iterations' own cost 3x the call (500 targets: 100 % / 0.320 mm
+        # against 99.8 % / 0.329 mm with a Jacobian per iteration)
+        self.chord = chord
+        from .tip_estimator import BranchTip
+
+        self.branch = BranchTip()  # the model's branch per row, followed from call to call (`track`)
+
+    def track(self, model: KinematicModel, q: np.ndarray) -> np.ndarray:
+        """The model's tips (N, 3) at q on each row's branch, remembered for the next call: a caller that
+        moves the rows without this controller (a hybrid's plan) calls it every step to keep the branch."""
+        return self.branch(model, q)
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
         from ctr_description.constraints import project
 
         S = limits.step
-        J = self.estimator(state.q, state.tip, state.goal, lambda q: self.jacobian(model, limits, q), S)
+        # the model on the branch each row follows (Cosserat: its tips, Jacobians and trial tips solved from
+        # the row's twist, not cold)
+        tip0 = self.track(model, state.q)
+        uz = self.branch.twists
+
+        def tip_at(q: np.ndarray) -> np.ndarray:
+            return model.tip_position(q) if uz is None else model.solve(q, initial_guess=uz, n_points=None).position
+
+        J = self.estimator(state.q, state.tip, state.goal, lambda q: self.jacobian(model, limits, q, uz), S)
         D = J - self.estimator.model_jacobian
         total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
-        if self.inner_iterations > 1:
-            tip0 = model.tip_position(state.q)
         for _ in range(self.inner_iterations - 1):
             q = project(limits.robot, state.q + total)
             moved = q - state.q
-            pred = state.tip + model.tip_position(q) - tip0 + np.einsum("ikj,ij->ik", D, moved)
-            Jq = self.jacobian(model, limits, q) + D
+            pred = state.tip + tip_at(q) - tip0 + np.einsum("ikj,ij->ik", D, moved)
+            Jq = J if self.chord else self.jacobian(model, limits, q, uz) + D
             total = moved + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
         return self._fit(total / S) * S
 
     def reset(self) -> None:
         self.estimator.reset()
+        self.branch.reset()
 
 
 class NumpyActor:
@@ -508,11 +538,14 @@ class HybridController(Controller):
         stateful one then learns from the move since its last call, whoever made it."""
         err = np.linalg.norm(state.error, axis=1)
         stalled = self._stalled(state, err)
-        out = self.policy.delta(state, model, limits)
+        cosserat = getattr(model, "name", "") == "cosserat"
+        # on the Cosserat model plans do not wait for the policy to press a limit: it acts only on the rows
+        # neither refined nor planned (a 100 Hz tick spends nothing on actions it would throw away)
+        out = None if cosserat else self.policy.delta(state, model, limits)
         if self.replan:
-            self._update_plans(state, model, limits, (stalled | self._pressing(state, out, limits))
-                               & (err >= self.switch))
-        handover = self.handover if getattr(model, "name", "") == "cosserat" else self.switch
+            want = stalled if cosserat else stalled | self._pressing(state, out, limits)
+            self._update_plans(state, model, limits, want & (err >= self.switch))
+        handover = self.handover if cosserat else self.switch
         # a refinement handed over short of its plan's end that stalls there, or is not within half the
         # switch after half its patience (the guard holds it before a fold the plan's straight line keeps
         # off), goes on along the plan and is refined from its end
@@ -524,8 +557,15 @@ class HybridController(Controller):
         # a row that has followed a plan is refined from there on (the policy would press on again)
         near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled | (
             (self._tried & ~self._planned) | (self._planned & ~moving) if self.replan else False)
+        if out is None:
+            out = np.zeros_like(state.q)
+            rest = ~near & ~moving
+            if rest.any():
+                out[rest] = self.policy.delta(state.rows(rest), model, limits)
         if near.any():
             out[near] = self.dls.delta(state, model, limits)[near]
+        elif cosserat and hasattr(self.dls, "track"):
+            self.dls.track(model, state.q)  # the refinement's model stays on the branch the plans take the tubes
         if moving.any():
             from .ik_planner import toward
 

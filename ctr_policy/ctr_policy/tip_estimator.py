@@ -125,6 +125,7 @@ class BranchTip:
         """Tips (N, 3) of q (N, 2n) on `model`, each on the branch its row followed."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if not isinstance(model, Cosserat) or q.shape[1] != 2 * model.n_tubes:
+            self._uz0 = None
             return model.tip_position(q)  # no equilibria to choose between (or a base the model composes)
         near = np.zeros(len(q), dtype=bool)
         if self._q is not None and self._model is model and self._q.shape == q.shape:
@@ -136,6 +137,12 @@ class BranchTip:
                 tip[rows], uz0[rows] = sol.position, sol.uz0
         self._q, self._uz0, self._model = q.copy(), uz0, model
         return tip
+
+    @property
+    def twists(self) -> np.ndarray | None:
+        """Each row's twist u_z(0) at the last call (N, n): where Newton starts on its branch; None before
+        a call, after reset(), or on a model without equilibria."""
+        return self._uz0
 
     def reset(self) -> None:
         """Forget the branches: the next call solves cold."""
