@@ -1,9 +1,12 @@
 """Closed-loop teleoperation bars (issue 4): path following at 100 Hz, target-to-command latency, inference time.
 
 Runs the real nodes over DDS (simulated robot, policy node with the shipped policy, path node) on
-the thesis circle and line, exactly as `make demo` does, and prints the figures against the bars:
-mean tracking error <= 0.5 mm on both paths, latency p99 <= 20 ms, inference <= 0.2 ms per step.
-Run: .venv/bin/python bench/teleop_loop.py [--policy PATH] [--mode closed_loop|hybrid] [--robot rcm_3tube]
+the circle and line, exactly as `make demo` does (by default the rig's Cosserat mechanics under the
+hybrid; `--model constant_curvature` the thesis' own paths in closed loop), and prints the figures
+against the bars: mean tracking error <= 0.5 mm on both paths, latency p99 <= 20 ms, inference
+<= 0.2 ms per step (the closed-loop policy's bar; a Cosserat hybrid step solves the model) and snaps.
+Run: .venv/bin/python bench/teleop_loop.py [--policy PATH] [--mode auto|closed_loop|hybrid]
+[--model cosserat|constant_curvature] [--robot rcm_3tube]
 """
 
 from __future__ import annotations
@@ -17,18 +20,21 @@ from ctr_policy.demo import run
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--policy", default="shipped")
-    ap.add_argument("--mode", default="closed_loop")
+    ap.add_argument("--mode", default="auto")
+    ap.add_argument("--model", default="cosserat", choices=("cosserat", "constant_curvature"))
     ap.add_argument("--robot", default="rig_3tube", help="rcm_3tube: the rig's tubes on an RCM base (issue 14)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_teleop"))
     args = ap.parse_args()
-    s = run(args.policy, args.mode, ("circle", "line"), out=args.out, quiet=True, robot=args.robot)
+    s = run(args.policy, args.mode, ("circle", "line"), out=args.out, quiet=True, robot=args.robot,
+            model=args.model)
     rows = [
         ("circle mean tracking error (mm)", s["circle"]["mean_error_mm"], 0.5),
         ("line mean tracking error (mm)", s["line"]["mean_error_mm"], 0.5),
         ("target-to-command latency p99 (ms)", s["latency_p99_ms"], 20.0),
         ("policy inference mean (ms/step)", s["inference_mean_ms"], 0.2),
+        ("snaps (sim_node)", s["snaps"], 0),
     ]
-    print(f"bench/teleop_loop.py — robot {args.robot}, policy {args.policy}, mode {args.mode}")
+    print(f"bench/teleop_loop.py — robot {args.robot}, model {args.model}, policy {args.policy}, mode {s['mode']}")
     for name, value, bar in rows:
         print(f"  {name:<38} {value:8.3f}   bar <= {bar:g}   {'ok' if value <= bar else 'MISSED'}")
     print(f"  circle max error {s['circle']['max_error_mm']:.3f} mm, line max {s['line']['max_error_mm']:.3f} mm; "

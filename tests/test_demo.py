@@ -7,26 +7,35 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from ctr_policy.controllers import SHIPPED_POLICY
 
 BIN = Path(sys.executable).parent
 
 
-def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env):
+@pytest.mark.parametrize("model", ["cosserat", "constant_curvature"])
+def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
+    """`make demo` runs the rig's Cosserat mechanics (the hybrid behind the snapping guard, 50-70 Hz on
+    this machine); the constant-curvature demo is the thesis' closed loop at 100 Hz."""
     policy = "shipped" if (SHIPPED_POLICY / "model.zip").exists() else "dls"
+    args = [] if model == "cosserat" else ["--model", model]  # the default is the Cosserat demo
+    least_rate = 30 if model == "cosserat" else 50
     for _ in range(2):
-        r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path)],
-                           env=ros_env, capture_output=True, text=True, timeout=170)
+        r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path),
+                            *args], env=ros_env, capture_output=True, text=True, timeout=170)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
         s = json.loads((tmp_path / "demo_summary.json").read_text())
         # a shared machine that ran every node at half speed (a CI run: 50-58 Hz, the tip 3 mm behind the
         # line) says nothing of the stack: one rerun; the bars below hold for the run that kept its rate
-        if min(s[p]["control_rate_hz"] for p in ("circle", "line")) >= 80:
+        if min(s[p]["control_rate_hz"] for p in ("circle", "line")) >= 1.6 * least_rate:
             break
+    assert s["model"] == model and s["mode"] == ("hybrid" if model == "cosserat" else "closed_loop")
     for path in ("circle", "line"):
         assert s[path]["samples"] > 100
         assert s[path]["mean_error_mm"] < 1.0, s  # closed loop on the real nodes keeps the tip on the path
-        assert 50 < s[path]["control_rate_hz"] < 130  # ~100 Hz, not doubled by target-triggered commands
+        assert least_rate < s[path]["control_rate_hz"] < 130  # not doubled by target-triggered commands
+    assert s["snaps"] == 0, s
     assert s["latency_p50_ms"] > 0 and s["inference_mean_ms"] > 0
     png = tmp_path / "demo_paths.png"
     assert png.stat().st_size > 20_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

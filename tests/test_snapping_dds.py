@@ -77,3 +77,20 @@ def test_stability_ensemble_reaches_the_guard_and_the_hybrids_plans(ros):
     turn[4] = math.radians(225.0)  # through the nominal tubes' fold near 184°
     res = pol.guard.check_path(q, turn)
     assert res.limited and res.command[4] < math.radians(184.0) and "plants" in res.reason, res
+
+
+def test_the_default_node_on_the_cosserat_model_is_the_cosserat_policy_behind_the_hybrid(ros):
+    """`policy_node model:=cosserat` with every other parameter at its default: the policy trained on the
+    rig's Cosserat mechanics, in the hybrid (mode auto); on constant curvature the shipped policy in
+    closed loop."""
+    from ctr_policy.controllers import POLICY_DIR, HybridController, shipped_policy
+
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[Parameter("model", value="cosserat")]))
+    assert pol.p["mode"] == "hybrid"
+    ctrl = pol.tracker.controller
+    assert isinstance(ctrl, HybridController) and ctrl.policy.env_config.get("model") == "cosserat"
+    cc = ros.add(PolicyNode(context=ros.context))
+    assert cc.p["mode"] == "closed_loop" and not isinstance(cc.tracker.controller, HybridController)
+    assert shipped_policy("rig_3tube", "cosserat") == POLICY_DIR / "rig_3tube_ppo_cosserat"
+    assert shipped_policy("rig_3tube") == shipped_policy("rig_3tube", "constant_curvature") == POLICY_DIR / "rig_3tube_ppo"
+    assert shipped_policy("rcm_3tube", "cosserat") == shipped_policy("rcm_3tube")  # no Cosserat policy shipped

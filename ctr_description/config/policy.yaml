@@ -4,7 +4,7 @@ ctr_policy:
     robot: rig_3tube
     model: constant_curvature       # model of the reachable-workspace check
     policy: shipped                 # 'shipped' (the robot's shipped policy), a training output folder, or 'dls'
-    mode: closed_loop               # closed_loop | hybrid | model_ik
+    mode: auto                      # auto (hybrid on the Cosserat model, else closed_loop) | closed_loop | hybrid | model_ik
     rate: 100.0                     # Hz
     tolerance: 0.001                # m: "reached" below this
     step_limit: 3000                # ticks without reaching before "unreachable"

@@ -27,7 +27,7 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("robot", default_value=DEFAULT_ROBOT),
         DeclareLaunchArgument("policy", default_value="shipped"),
-        DeclareLaunchArgument("mode", default_value="closed_loop"),
+        DeclareLaunchArgument("mode", default_value="auto"),
         DeclareLaunchArgument("teleop", default_value="haptic"),
         DeclareLaunchArgument("translation_port", default_value="/dev/ttyACM0"),
         DeclareLaunchArgument("rotation_port", default_value="/dev/ttyACM1"),

@@ -28,7 +28,7 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("robot", default_value=DEFAULT_ROBOT),
         DeclareLaunchArgument("policy", default_value="shipped"),
-        DeclareLaunchArgument("mode", default_value="closed_loop"),
+        DeclareLaunchArgument("mode", default_value="auto"),
         DeclareLaunchArgument("teleop", default_value="path"),
         DeclareLaunchArgument("path", default_value="circle"),
         Node(package="ctr_sim", executable="sim_node", name="ctr_sim", output="screen",

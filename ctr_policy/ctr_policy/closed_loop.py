@@ -31,15 +31,21 @@ from .controllers import (
 MODES = ("closed_loop", "model_ik", "hybrid")
 
 
-def make_tracker_controller(policy: str, mode: str, robot: str | None = None) -> Controller:
-    """The controller behind a mode: `policy` is a training folder, 'shipped' (the shipped policy of `robot`,
-    controllers.SHIPPED_BY_ROBOT) or 'dls' (no learning: DLS on the measured tip with an online-corrected
-    Jacobian)."""
+def default_mode(model: str | None) -> str:
+    """The mode `auto` means for a controller's kinematic model: on the Cosserat model (the rig's exact
+    mechanics, where the tubes snap) the hybrid, whose plans keep off the folds; else closed_loop."""
+    return "hybrid" if model == "cosserat" else "closed_loop"
+
+
+def make_tracker_controller(policy: str, mode: str, robot: str | None = None, model: str | None = None) -> Controller:
+    """The controller behind a mode: `policy` is a training folder, 'shipped' (the shipped policy of `robot`
+    and `model`, controllers.shipped_policy) or 'dls' (no learning: DLS on the measured tip with an
+    online-corrected Jacobian)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if policy == "dls":
         return FeedbackDLSController()
-    pol = PolicyController.from_dir(shipped_policy(robot) if policy in ("", "shipped") else policy)
+    pol = PolicyController.from_dir(shipped_policy(robot, model) if policy in ("", "shipped") else policy)
     return HybridController(pol) if mode in ("hybrid", "model_ik") else pol
 
 

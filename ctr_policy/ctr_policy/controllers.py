@@ -35,9 +35,15 @@ SHIPPED_BY_ROBOT = {"rig_3tube": "rig_3tube_ppo", "rcm_3tube": "rcm_3tube_ppo_fu
                     "rcm_1tube": "rcm_1tube_ppo_proximal"}
 
 
-def shipped_policy(robot: str | None = None) -> Path:
-    """The shipped policy folder for a robot description's name (the rig's policy for any other)."""
-    return POLICY_DIR / SHIPPED_BY_ROBOT.get(robot or "", SHIPPED_POLICY.name)
+# on the rig's exact (Cosserat) mechanics `policy:=shipped` means the policy trained on them
+SHIPPED_BY_ROBOT_MODEL = {("rig_3tube", "cosserat"): "rig_3tube_ppo_cosserat"}
+
+
+def shipped_policy(robot: str | None = None, model: str | None = None) -> Path:
+    """The shipped policy folder for a robot description's name (the rig's policy for any other) and the
+    controller's kinematic model (None: the one the robot's policy was trained on)."""
+    name = SHIPPED_BY_ROBOT_MODEL.get((robot or "rig_3tube", model or ""))
+    return POLICY_DIR / (name or SHIPPED_BY_ROBOT.get(robot or "", SHIPPED_POLICY.name))
 
 
 def translation_mask(robot: Robot) -> np.ndarray:
@@ -508,6 +514,8 @@ class HybridController(Controller):
         self._queue: np.ndarray | None = None  # (N, WAYPOINTS, n_joints) a Cosserat plan's waypoints, goal last
         self._wp = np.zeros(0, dtype=np.int64)  # the waypoint each planned row moves to
         self._tried = np.zeros(0, dtype=bool)  # rows planned once on this goal (no second plan)
+        self._held = np.zeros(0, dtype=np.int64)  # consecutive calls a moving row's joints did not move
+        self._q_last: np.ndarray | None = None
         self.press_steps = press_steps
         self._press = np.zeros(0, dtype=np.int64)  # consecutive calls a row's policy step was cut by a limit
         self._table = None  # the Cosserat workspace the stable planner draws its candidates from
@@ -554,6 +562,18 @@ class HybridController(Controller):
         self._resumed |= refining & (stalled | ((self._handed > self.patience // 2) & (err >= 0.5 * self.switch)))
         moving = (self._planned & ((err >= handover) | self._resumed | self._leg) if self.replan
                   else np.zeros(len(err), dtype=bool))
+        # a plan the robot does not follow (a guard on the tubes' real branch holds every step of it) is
+        # given up after `patience` calls: the refinement takes over, and plans afresh once it is stuck
+        still = np.zeros(len(err), dtype=bool)
+        if self._q_last is not None and self._q_last.shape == state.q.shape:
+            still = np.max(np.abs(state.q - self._q_last) / limits.step, axis=1) < 0.05
+        self._q_last = state.q.copy()
+        self._held = np.where(moving & still, (self._held if len(self._held) == len(err) else 0) + 1, 0)
+        dropped = self._held >= self.patience
+        if dropped.any():
+            self._planned[dropped] = self._leg[dropped] = self._resumed[dropped] = False
+            moving &= ~dropped
+            self._held[dropped] = 0
         # a row that has followed a plan is refined from there on (the policy would press on again)
         near = (err < self.switch) | (state.step_counts() >= self.stall_steps) | stalled | (
             (self._tried & ~self._planned) | (self._planned & ~moving) if self.replan else False)
@@ -621,9 +641,12 @@ class HybridController(Controller):
                 from ctr_sim.stability_guard import ensemble_params
 
                 self._ensemble = ensemble_params(model.robot, self.ensemble)
+            # from the branch the tubes are on (the refinement's model follows it), not a cold solve
+            uz = getattr(getattr(self.dls, "branch", None), "twists", None)
+            tw = uz[rows] if uz is not None and len(uz) == len(state.q) else None
             plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
                                      self._table, margin=self.margin, candidates=self.candidates,
-                                     ensemble=self._ensemble)
+                                     ensemble=self._ensemble, twists=tw)
             # a plan is worth its detour only if it ends much nearer the goal than the tip is now; where none
             # does, or the best ends farther than `handover`, more candidates (a goal where the table is
             # sparse: 32 ended 42.9 mm off, 128 4.6 mm; from wound tubes the route by way of the aligned
@@ -635,7 +658,8 @@ class HybridController(Controller):
                     break
                 p2 = plan_stable_goals(model, limits.robot, state.q[rows[redo]], state.goal[rows[redo]],
                                        limits.step, self._table, margin=self.margin,
-                                       candidates=more * self.candidates, ensemble=self._ensemble)
+                                       candidates=more * self.candidates, ensemble=self._ensemble,
+                                       twists=None if tw is None else tw[redo])
                 take = p2.ok & (p2.error < 0.5 * err[rows[redo]]) & (~ok[redo] | (p2.error < plan.error[redo]))
                 for name in ("q_goal", "via", "error", "ok", "waypoints"):
                     getattr(plan, name)[redo[take]] = getattr(p2, name)[take]
@@ -675,6 +699,7 @@ class HybridController(Controller):
         self.dls.reset()
         self._goal = None
         self._plan = None
+        self._q_last = None
         self._press = np.zeros(0, dtype=np.int64)
 
     def recalibrated(self, table: Any = None) -> None:

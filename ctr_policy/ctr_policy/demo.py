@@ -1,6 +1,11 @@
-"""`ctr-demo` (what `make demo` runs): a simulated CTR follows the [Thesis] circle and line under the policy.
+"""`ctr-demo` (what `make demo` runs): a simulated CTR follows a circle and a line under the policy.
 
-Brings up the simulated robot, the policy node (shipped policy, closed loop, 100 Hz) and the path
+By default the simulated rig has its exact (Cosserat) mechanics, the policy node runs the policy
+trained on them in the hybrid behind the snapping guard, and the paths are the [Thesis]' circle and
+line placed inside that workspace; `--model constant_curvature` runs the thesis' own paths on the
+constant-curvature rig under the shipped policy in closed loop.
+
+Brings up the simulated robot, the policy node (100 Hz) and the path
 node, all real nodes talking over DDS in one process with one executor; prints tracking error,
 achieved control rate, target-to-command latency and policy inference time, and writes a PNG of
 desired vs achieved paths. Exit status 0 when the run completed.
@@ -64,16 +69,17 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
     return time.monotonic() - t0
 
 
-SHIPPED_FOR_MODEL = {"constant_curvature": "shipped", "cosserat": "rig_3tube_ppo_cosserat"}
+DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are placed for
 
 
-def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ...] = ("circle", "line"),
+def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("circle", "line"),
         speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False,
-        model: str = "constant_curvature", robot: str = "rig_3tube") -> dict:
+        model: str = "cosserat", robot: str = "rig_3tube") -> dict:
     """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG).
 
     model: the simulated plant's kinematic model (and the controllers'); 'shipped' then means the
-    policy trained on it (the Cosserat one for 'cosserat'). robot: a description name or file; on a
+    policy trained on it (the Cosserat one for 'cosserat'), and mode 'auto' the hybrid on the Cosserat
+    model, closed_loop on the other (closed_loop.default_mode). robot: a description name or file; on a
     robot with an RCM base the paths are the thesis' about its port at home, in frame rcm."""
     from ctr_description.node_runtime import require_loopback, use_loopback
 
@@ -94,10 +100,6 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
-    from .train import POLICY_DIR
-
-    if policy == "shipped" and SHIPPED_FOR_MODEL.get(model, "shipped") != "shipped" and robot == "rig_3tube":
-        policy = str(POLICY_DIR / SHIPPED_FOR_MODEL[model])
     sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot)])
     # the snapping guard protects tubes that snap: on this simulated plant only if it runs the Cosserat model
     pol = PolicyNode(context=ctx, parameter_overrides=[
@@ -114,7 +116,8 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
     for n in (sim, pol, mon):
         ex.add_node(n)
     results: dict = {}
-    summary: dict = {"policy": policy, "mode": mode, "model": model, "robot": robot, "speed_mm_s": speed * 1e3}
+    summary: dict = {"policy": policy, "mode": pol.p["mode"], "model": model, "robot": robot,
+                     "speed_mm_s": speed * 1e3}
     try:
         start_pub = mon.create_publisher(PointStamped, "target", 10)
         for name in paths:
@@ -151,6 +154,7 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
             ex.remove_node(path_node)
             path_node.destroy_node()
         stats = pol.stats()
+        stats["snaps"] = int(sim.counts["snaps"])  # steps the simulated tubes snapped (Cosserat: a jump of the tip)
     finally:
         ex.shutdown()
         for n in (sim, pol, mon):
@@ -160,7 +164,8 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
                     for k, v in results.items()})
     summary.update(stats)
     say(f"  target-to-command latency p50 {stats['latency_p50_ms']:.2f} ms, p99 {stats['latency_p99_ms']:.2f} ms; "
-        f"policy inference {stats['inference_mean_ms']:.3f} ms mean, {stats['inference_p99_ms']:.3f} ms p99")
+        f"policy inference {stats['inference_mean_ms']:.3f} ms mean, {stats['inference_p99_ms']:.3f} ms p99; "
+        f"{stats['snaps']} snaps")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _plot(results, out / "demo_paths.png")
@@ -172,14 +177,15 @@ def run(policy: str = "shipped", mode: str = "closed_loop", paths: tuple[str, ..
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="ctr-demo", description=__doc__)
     ap.add_argument("--policy", default="shipped", help="training folder, 'shipped', or 'dls' (no learning)")
-    ap.add_argument("--mode", default="closed_loop", choices=["closed_loop", "hybrid", "model_ik"])
+    ap.add_argument("--mode", default="auto", choices=["auto", "closed_loop", "hybrid", "model_ik"],
+                    help="auto: hybrid on the Cosserat model, closed_loop on constant curvature")
     ap.add_argument("--paths", default="circle,line")
     ap.add_argument("--speed", type=float, default=0.005, help="target speed along the path (m/s)")
     ap.add_argument("--out", type=Path, default=Path("runs/demo"))
-    ap.add_argument("--model", default="constant_curvature", choices=sorted(SHIPPED_FOR_MODEL),
+    ap.add_argument("--model", default="cosserat", choices=DEMO_MODELS,
                     help="the simulated plant's model; 'cosserat': the rig's exact mechanics, its shipped policy, "
-                         "the snapping guard and paths placed inside its workspace (tracking there is not yet "
-                         "reliable: see docs/plant_and_model.md, 'The thesis paths on the exact mechanics')")
+                         "the hybrid behind the snapping guard and paths placed inside its workspace (see "
+                         "docs/plant_and_model.md, 'The thesis paths on the exact mechanics')")
     ap.add_argument("--robot", default="rig_3tube",
                     help="robot description (name or file); rcm_3tube: the rig's tubes on an RCM base")
     args = ap.parse_args(argv)

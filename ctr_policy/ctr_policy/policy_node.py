@@ -43,7 +43,7 @@ from ctr_sim.kinematics import MODELS
 from ctr_sim.stability_guard import GuardResult, StabilityGuard
 from ctr_sim.workspace import Workspace
 
-from .closed_loop import MODES, Tracker, make_tracker_controller
+from .closed_loop import MODES, Tracker, default_mode, make_tracker_controller
 from .controllers import HybridController, PolicyLoadError
 from .tip_estimator import TIP_INPUTS, TipInput
 
@@ -58,9 +58,13 @@ class PolicyNode(Node):
         robot = robot_parameter(self)
         p = {"robot": robot.name, "model": model_parameter(self, MODELS)}
         p["policy"] = declare(self, "policy", "shipped",
-                              description="'shipped' (the robot's shipped policy), a training output folder, or 'dls' "
+                              description="'shipped' (the shipped policy of the robot and model), a training output folder, or 'dls' "
                                           "(model-based, no learning)")
-        p["mode"] = declare(self, "mode", "closed_loop", choices=MODES, description="how targets become commands")
+        p["mode"] = declare(self, "mode", "auto", choices=("auto", *MODES),
+                            description="how targets become commands; auto: hybrid on the Cosserat model, "
+                                        "closed_loop on the others")
+        if p["mode"] == "auto":
+            p["mode"] = default_mode(p["model"])
         p["rate"] = declare(self, "rate", 100.0, positive=True, maximum=1000.0, description="command rate (Hz)")
         p["tolerance"] = declare(self, "tolerance", 0.001, positive=True, maximum=0.1,
                                  description="a target counts as reached within this distance (m)")
@@ -82,7 +86,7 @@ class PolicyNode(Node):
             description="plants the guard (and a hybrid's Cosserat plan) check every move on: the nominal one and "
                         "the others with tubes +-20 %; > 1 is robust to parameter error, and more cautious")
         try:
-            controller = make_tracker_controller(p["policy"], p["mode"], robot.name)
+            controller = make_tracker_controller(p["policy"], p["mode"], robot.name, p["model"])
             if isinstance(controller, HybridController):
                 controller.ensemble = int(p["stability_ensemble"])
             self.tracker = Tracker(controller, p["mode"], robot=robot, model=p["model"], period=1.0 / float(p["rate"]))

@@ -151,14 +151,14 @@ def aligned_routes(robot: Robot, cand: np.ndarray, q: np.ndarray, step: np.ndarr
 
 
 def follow_chain(model, q: np.ndarray, waypoints: np.ndarray, step: np.ndarray, margin: float,
-                 params: dict[str, np.ndarray] | None = None
+                 params: dict[str, np.ndarray] | None = None, uz0: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """`follow_paths` leg by leg from q (M, n_joints) through waypoints (M, W, n_joints), each leg from
-    the branch the one before arrives on (the first from the cold solve at q): whether every leg stays
-    snap-free, the tip where the last ends (M, 3), the twist there and at the waypoint before the last
-    (M, n) (to re-check a changed last leg from)."""
+    the branch the one before arrives on (the first from the branch uz0 (M, n) at q; None: the cold
+    solve): whether every leg stays snap-free, the tip where the last ends (M, 3), the twist there and
+    at the waypoint before the last (M, n) (to re-check a changed last leg from)."""
     ok = np.ones(len(q), dtype=bool)
-    x, uz, before = q, None, None
+    x, uz, before = q, uz0, None
     for w in range(waypoints.shape[1]):
         before = uz
         o, _, tip, uz = follow_paths(model, x, waypoints[:, w], step, margin, uz0=uz, params=params)
@@ -248,7 +248,7 @@ def polish_goals(model, robot: Robot, q: np.ndarray, uz: np.ndarray, goal: np.nd
 def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray,
                       table: Workspace, margin: float = 0.1, candidates: int = 16,
                       tolerance: float = 2e-3, ensemble: dict[str, np.ndarray] | None = None,
-                      two_leg: bool = True, polish: bool = True) -> StablePlan:
+                      two_leg: bool = True, polish: bool = True, twists: np.ndarray | None = None) -> StablePlan:
     """Snap-free joint goals for tips `goal` (N, 3) from configurations q (N, n_joints) (see the module
     docstring); step: per-step limits (n_joints,), which count the steps and size the path checks;
     tolerance: how much farther from the goal than the nearest arrival a quicker path may end;
@@ -257,7 +257,10 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     plant's branch ends. two_leg: where no straight path ends within `tolerance` of the goal, try the
     candidates by way of the aligned tubes too (`aligned_routes`; robots with unbounded rotations).
     polish: the chosen end is moved nearer the goal on the model (`polish_goals`; one plant only) and
-    kept if its path is still snap-free."""
+    kept if its path is still snap-free. twists (N, n): the branch each row's tubes are on (u_z(0),
+    e.g. `tip_estimator.BranchTip.twists`), where every path is followed from; None: the cold solve
+    at q, which after a wound move can be another equilibrium, so that a path checked from it crosses
+    the tubes' own fold (a guard on the real branch then holds it)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     goal = np.atleast_2d(np.asarray(goal, dtype=float))
     N, nj = q.shape
@@ -270,7 +273,8 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
     if K > 1:
         starts, ends = np.repeat(starts, K, axis=0), np.repeat(ends, K, axis=0)
         params = {k: np.tile(v, (N * candidates, 1)) for k, v in ensemble.items()}
-    ok, _, tip, _ = follow_paths(model, starts, ends, step, margin, params=params)
+    tw = None if twists is None else np.repeat(np.asarray(twists, dtype=float), candidates * K, axis=0)
+    ok, _, tip, _ = follow_paths(model, starts, ends, step, margin, uz0=tw, params=params)
     ok = ok.reshape(N, candidates, K).all(axis=2)
     dist = np.linalg.norm(tip.reshape(N, candidates, K, 3)[:, :, 0] - goal[:, None], axis=2)
     steps = np.max(np.abs(cand - q[:, None]) / step, axis=2)
@@ -284,7 +288,8 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
         start2 = np.repeat(q[far], R * K, axis=0)
         w2 = np.repeat(routes.reshape(-1, WAYPOINTS, nj), K, axis=0)
         p2 = None if params is None else {k: np.tile(v[:K], (len(start2) // K, 1)) for k, v in params.items()}
-        ok2, tip2, _, _ = follow_chain(model, start2, w2, step, margin, params=p2)
+        tw2 = None if twists is None else np.repeat(np.asarray(twists, dtype=float)[far], R * K, axis=0)
+        ok2, tip2, _, _ = follow_chain(model, start2, w2, step, margin, params=p2, uz0=tw2)
         ok2 = ok2.reshape(len(far), R, K).all(axis=2)
         dist2 = np.linalg.norm(tip2.reshape(len(far), R, K, 3)[:, :, 0] - goal[far, None], axis=2)
         wps = np.concatenate([wps, np.repeat(wps[:, :1], R, axis=1)], axis=1)
@@ -308,7 +313,8 @@ def plan_stable_goals(model, robot: Robot, q: np.ndarray, goal: np.ndarray, step
         # the chosen path again, to its end's branch; its end polished on the model, the last leg re-checked
         f = np.flatnonzero(found & (error > 5e-5))
         if f.size:
-            ok1, _, uz_end, uz_before = follow_chain(model, q[f], wps[f], step, margin)
+            ok1, _, uz_end, uz_before = follow_chain(model, q[f], wps[f], step, margin,
+                                                     uz0=None if twists is None else np.asarray(twists)[f])
             qp, _, ep = polish_goals(model, robot, wps[f, -1], uz_end, goal[f], step, margin)
             okp, _, tipp, _ = follow_paths(model, wps[f, -2], qp, step, margin, uz0=uz_before)
             better = ok1 & okp & (np.linalg.norm(tipp - goal[f], axis=1) < error[f]) & (ep < error[f])
