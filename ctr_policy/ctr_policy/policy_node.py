@@ -58,8 +58,8 @@ class PolicyNode(Node):
         robot = robot_parameter(self)
         p = {"robot": robot.name, "model": model_parameter(self, MODELS)}
         p["policy"] = declare(self, "policy", "shipped",
-                              description="'shipped' (the shipped policy of the robot and model), a training output folder, or 'dls' "
-                                          "(model-based, no learning)")
+                              description="'shipped' (the shipped policy of the robot and model), a training output "
+                                          "folder, or 'dls' (model-based, no learning)")
         p["mode"] = declare(self, "mode", "auto", choices=("auto", *MODES),
                             description="how targets become commands; auto: hybrid on the Cosserat model, "
                                         "closed_loop on the others")
