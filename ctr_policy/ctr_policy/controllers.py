@@ -240,8 +240,8 @@ class FeedbackDLSController(DLSController):
         super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
         self.estimator = JacobianEstimator(settings)
         # inner iterations reuse the step's (corrected) Jacobian, a chord method: on the Cosserat model a
-        # Jacobian is 7 solves, and 4 iterations' own cost 3x the call (500 targets: 100 % / 0.320 mm
-        # against 99.8 % / 0.329 mm with a Jacobian per iteration)
+        # Jacobian is 12 solves (central differences), and four of them were three quarters of the call;
+        # with the branch-following model no worse on 500 targets (docs/plant_and_model.md)
         self.chord = chord
         from .tip_estimator import BranchTip
 
