@@ -293,3 +293,31 @@ def test_a_move_the_guard_holds_is_offered_along_the_fold(model):
     assert out.fraction > 0.0 and out.stability >= min(0.1, before[0])
     there = model.solve(out.command[None], initial_guess=uz, n_points=None)  # on from the tubes' branch
     assert there.followed[0] and np.linalg.norm(there.position - tip) < SNAP_JUMP
+
+
+# ctr-eval's Cosserat precision targets 297 and 302 (seed 0) and targeting target 370, where the refinement's
+# Jacobian is ill-conditioned: taking the last chord iterate, 297 cycled 0.7-0.8 mm off for 130 steps; the
+# iterate judged by its whole move rather than by the step sent left 302 3.9 mm off, and Newton at every
+# iterate 370 (it aimed at solutions many steps away whose first step gained nothing: 1.6 mm, then 20 mm)
+ILL_CONDITIONED = {
+    297: ([-0.2558359448155256, -0.14991531609276118, -0.07028244092614544, 0.5064448348078101,
+           -3.085155054421752, -2.4371230478714088],
+          [-0.0016907271122418906, 5.298353065679263e-05, 0.014798971746981287], 1e-4, 200),
+    302: ([-0.25336578415981187, -0.1407251587360022, -0.06475973204309908, 1.8818518986344603,
+           -2.0573055973799836, 2.59142100216141],
+          [-0.016864926583552126, 0.04390278856661988, 0.05385559387662702], 1e-4, 200),
+    370: ([-0.28592323069537784, -0.15326535459124557, -0.06596872709143863, -1.0171315042465952,
+           1.5660458910249337, -2.3684976120467],
+          [0.04004865244317183, -0.04284178538068093, 0.04623981333343571], 1e-3, 100),
+}
+
+
+@pytest.mark.parametrize("target", sorted(ILL_CONDITIONED))
+def test_refinement_takes_the_iterate_whose_step_gains_most(target):
+    q, goal, tol, steps = ILL_CONDITIONED[target]
+    ctrl = GuardedController(HybridController(PolicyController.from_dir(COSSERAT_POLICY)), 0.1)
+    core = protocols.make_core(ctrl, 1, 0, {"model": "cosserat"}, max_steps=steps)
+    core.reset_envs(np.arange(1), start=np.array([q]), goal=np.array([goal]))
+    r = protocols.run_episodes(ctrl, core, tol, steps)
+    assert r["errors"][0] < tol, r["errors"]
+    assert core.snaps.sum() == 0

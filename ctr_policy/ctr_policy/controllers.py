@@ -236,9 +236,14 @@ class FeedbackDLSController(DLSController):
     name = "dls_feedback"
 
     def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
-                 settings: EstimatorSettings | None = None, active_joints: str = "all", chord: bool = True):
+                 settings: EstimatorSettings | None = None, active_joints: str = "all", chord: bool = True,
+                 fresh_after: int = 3):
         super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
         self.estimator = JacobianEstimator(settings)
+        # a row whose measured error has not improved for this many calls solves a Jacobian at every inner
+        # iterate (Newton, not the chord): where J is ill-conditioned the chord's iterates can cycle
+        self.fresh_after = fresh_after
+        self._best = self._since = self._goal = None
         # inner iterations reuse the step's (corrected) Jacobian, a chord method: on the Cosserat model a
         # Jacobian is 12 solves (central differences), and four of them were three quarters of the call;
         # with the branch-following model no worse on 500 targets (docs/plant_and_model.md)
@@ -266,18 +271,50 @@ class FeedbackDLSController(DLSController):
 
         J = self.estimator(state.q, state.tip, state.goal, lambda q: self.jacobian(model, limits, q, uz), S)
         D = J - self.estimator.model_jacobian
-        total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
-        for _ in range(self.inner_iterations - 1):
+
+        def predicted(total: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             q = project(limits.robot, state.q + total)
             moved = q - state.q
-            pred = state.tip + tip_at(q) - tip0 + np.einsum("ikj,ij->ik", D, moved)
-            Jq = J if self.chord else self.jacobian(model, limits, q, uz) + D
-            total = moved + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
-        return self._fit(total / S) * S
+            return q, state.tip + tip_at(q) - tip0 + np.einsum("ikj,ij->ik", D, moved)
+
+        total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
+        if self.inner_iterations == 1:
+            return self._fit(total / S) * S
+        fresh = self._stalled(state) if self.chord else np.ones(len(total), dtype=bool)
+        # each row takes the iterate whose step (as sent: fitted to the limits) its model predicts nearest
+        # the goal, not the last: where J is ill-conditioned the iterates can overshoot, or aim at a solution
+        # many steps away whose first step gains nothing (a refinement that took the last one cycled
+        # 0.7-0.8 mm from a goal that plain Gauss-Newton reaches in eight steps)
+        best, best_err = total.copy(), np.full(len(total), np.inf)
+        for k in range(self.inner_iterations):
+            err = np.linalg.norm(state.goal - predicted(self._fit(total / S) * S)[1], axis=1)
+            better = err < best_err
+            best[better], best_err[better] = total[better], err[better]
+            if k == self.inner_iterations - 1:
+                break
+            q, pred = predicted(total)
+            Jq = J.copy()
+            if fresh.any():
+                Jq[fresh] = self.jacobian(model, limits, q[fresh], None if uz is None else uz[fresh]) + D[fresh]
+            total = (q - state.q) + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
+        return self._fit(best / S) * S
+
+    def _stalled(self, state: ControlState) -> np.ndarray:
+        """Rows whose measured error has not improved for `fresh_after` calls on the same goal."""
+        err = np.linalg.norm(state.error, axis=1)
+        if self._best is None or self._best.shape != err.shape:
+            self._best, self._since, self._goal = err.copy(), np.zeros(len(err), dtype=np.int64), state.goal.copy()
+        new = np.linalg.norm(state.goal - self._goal, axis=1) > self.estimator.settings.reset_distance
+        self._goal[new] = state.goal[new]
+        better = new | (err < self._best - 1e-6)
+        self._best = np.where(better, err, self._best)
+        self._since = np.where(better, 0, self._since + 1)
+        return self._since >= self.fresh_after
 
     def reset(self) -> None:
         self.estimator.reset()
         self.branch.reset()
+        self._best = self._since = self._goal = None
 
 
 class NumpyActor:
