@@ -73,8 +73,9 @@ def test_a_target_is_reached_and_every_command_is_feasible(ros, policy):
 def test_nan_wrong_frame_and_unreachable_targets(ros):
     loop = Loop(ros, out_of_workspace="clamp")
     loop.send([np.nan, 0.0, 0.05])
-    loop.send(reachable_target(1), frame="world")
-    assert ros.wait_for(lambda: "non-finite" in loop.diag_text() and "frame 'world'" in loop.diag_text())
+    assert ros.wait_for(lambda: "non-finite" in loop.diag_text())
+    loop.send(reachable_target(1), frame="world")  # after the first was seen: the node keeps the newest target
+    assert ros.wait_for(lambda: "frame 'world'" in loop.diag_text())
     assert loop.policy.target is None and not loop.commands  # nothing commanded
     far = np.array([0.0, 0.0, 0.3])
     loop.send(far)

@@ -287,12 +287,15 @@ class FeedbackDLSController(DLSController):
         # 0.7-0.8 mm from a goal that plain Gauss-Newton reaches in eight steps)
         best, best_err = total.copy(), np.full(len(total), np.inf)
         for k in range(self.inner_iterations):
-            err = np.linalg.norm(state.goal - predicted(self._fit(total / S) * S)[1], axis=1)
+            sent = self._fit(total / S) * S
+            q, pred = predicted(sent)
+            err = np.linalg.norm(state.goal - pred, axis=1)
             better = err < best_err
             best[better], best_err[better] = total[better], err[better]
             if k == self.inner_iterations - 1:
                 break
-            q, pred = predicted(total)
+            if not np.array_equal(sent, total):  # a move of more than one step: iterate from its end
+                q, pred = predicted(total)
             Jq = J.copy()
             if fresh.any():
                 Jq[fresh] = self.jacobian(model, limits, q[fresh], None if uz is None else uz[fresh]) + D[fresh]
@@ -300,11 +303,12 @@ class FeedbackDLSController(DLSController):
         return self._fit(best / S) * S
 
     def _stalled(self, state: ControlState) -> np.ndarray:
-        """Rows whose measured error has not improved for `fresh_after` calls on the same goal."""
+        """Rows whose measured error has not improved for `fresh_after` calls on a goal that stood still (a
+        moving goal, tracked a step behind, is no stall)."""
         err = np.linalg.norm(state.error, axis=1)
         if self._best is None or self._best.shape != err.shape:
             self._best, self._since, self._goal = err.copy(), np.zeros(len(err), dtype=np.int64), state.goal.copy()
-        new = np.linalg.norm(state.goal - self._goal, axis=1) > self.estimator.settings.reset_distance
+        new = np.any(state.goal != self._goal, axis=1)
         self._goal[new] = state.goal[new]
         better = new | (err < self._best - 1e-6)
         self._best = np.where(better, err, self._best)

@@ -691,6 +691,7 @@ def hermite_backbone(s_n, p_n, t_n, tips, n_points, out):  # pragma: no cover - 
 # ---------------------------------------------------------------------------------------------
 
 _PARALLEL_FROM = 32  # batch size from which the threaded kernel pays for its start-up
+_WORKERS = min(os.cpu_count() or 1, 8)  # threads for large batches (os.cpu_count() costs 20 µs a call)
 _POOL: ThreadPoolExecutor | None = None
 
 
@@ -820,7 +821,7 @@ class Cosserat(KinematicModel):
                 solve_serial_rows(qf[c], self._L, *(a[c] for a in rows), *tail, g[c], use_guess,
                                   v[c], pos[c], rot[c], psi_tip[c], uz_tip[c], info[c])
 
-        workers = min(os.cpu_count() or 1, 8)
+        workers = _WORKERS
         if m >= _PARALLEL_FROM and workers > 1:
             # rows are independent: contiguous chunks in threads (the kernel releases the GIL) give
             # exactly what one serial call gives
