@@ -241,3 +241,20 @@ def test_integer_rates_start_the_nodes(ros):
         Parameter("policy", value="dls"), Parameter("rate", value=20), Parameter("stale_timeout", value=1)]))
     assert pol.period == pytest.approx(0.05) and pol.p["stale_timeout"] == 1.0
     assert not pol.set_parameters([Parameter("rate", value=10.0)])[0].successful  # not applied: refused
+
+
+def test_settle_heap_freezes_what_start_up_made():
+    """In a process of its own (it would freeze the test run's heap): after settle_heap the start-up
+    objects are in the collector's permanent generation, and a full collection no longer scans them."""
+    import subprocess
+    import sys
+
+    code = ("import gc, time, numpy, rclpy; from ctr_description.node_runtime import settle_heap\n"
+            "gc.collect(); t0 = time.perf_counter(); gc.collect(); before = time.perf_counter() - t0\n"
+            "settle_heap(); frozen = gc.get_freeze_count()\n"
+            "t0 = time.perf_counter(); gc.collect(); after = time.perf_counter() - t0\n"
+            "print(frozen, before, after)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    frozen, before, after = out.stdout.split()
+    assert int(frozen) > 10_000
+    assert float(after) < float(before)

@@ -106,6 +106,16 @@ def start_node(factory: Callable[[], Any], args: list[str] | None = None):
         config_exit(exc)
 
 
+def settle_heap() -> None:
+    """Move everything start-up made (torch, numba, rclpy, the models) to the permanent generation of
+    Python's garbage collector (`gc.freeze`), so that its full collections, 15-150 ms each in a demo
+    process, no longer scan it while the node runs at 100 Hz."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None,
              done: Callable[[Any], bool] | None = None) -> None:
     """Spin one node until Ctrl-C (or until `done(node)`); a configuration error exits 2 with one line."""
@@ -113,6 +123,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None,
     from rclpy.executors import ExternalShutdownException
 
     node = start_node(factory, args)
+    settle_heap()
     try:
         if done is None:
             rclpy.spin(node)

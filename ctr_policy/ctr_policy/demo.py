@@ -81,7 +81,7 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     policy trained on it (the Cosserat one for 'cosserat'), and mode 'auto' the hybrid on the Cosserat
     model, closed_loop on the other (closed_loop.default_mode). robot: a description name or file; on a
     robot with an RCM base the paths are the thesis' about its port at home, in frame rcm."""
-    from ctr_description.node_runtime import require_loopback, use_loopback
+    from ctr_description.node_runtime import require_loopback, settle_heap, use_loopback
 
     use_loopback()  # a demo: DDS on this host only, unless the environment says otherwise
     require_loopback()
@@ -115,6 +115,7 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
         "commands", state["commands"] + 1), 100)
     for n in (sim, pol, mon):
         ex.add_node(n)
+    settle_heap()
     results: dict = {}
     summary: dict = {"policy": policy, "mode": pol.p["mode"], "model": model, "robot": robot,
                      "speed_mm_s": speed * 1e3}
@@ -160,6 +161,9 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
         for n in (sim, pol, mon):
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
+        import gc
+
+        gc.unfreeze()  # run() is also a library call (tests, benches): the caller's heap as it was
     summary.update({k: {kk: vv for kk, vv in v.items() if kk not in ("desired", "achieved")}
                     for k, v in results.items()})
     summary.update(stats)
