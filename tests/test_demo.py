@@ -40,3 +40,10 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     png = tmp_path / "demo_paths.png"
     assert png.stat().st_size > 20_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "target-to-command latency" in r.stdout
+
+
+def test_an_unknown_executor_is_refused_before_anything_starts():
+    from ctr_policy.demo import run
+
+    with pytest.raises(ValueError, match="executor must be one of"):
+        run(executor="multi")

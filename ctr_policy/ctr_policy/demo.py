@@ -70,17 +70,21 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
 
 
 DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are placed for
+EXECUTORS = ("events", "single")  # rclpy executors the demo's one process can spin its nodes with
 
 
 def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("circle", "line"),
         speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False,
-        model: str = "cosserat", robot: str = "rig_3tube") -> dict:
+        model: str = "cosserat", robot: str = "rig_3tube", executor: str = "events") -> dict:
     """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG).
 
     model: the simulated plant's kinematic model (and the controllers'); 'shipped' then means the
     policy trained on it (the Cosserat one for 'cosserat'), and mode 'auto' the hybrid on the Cosserat
     model, closed_loop on the other (closed_loop.default_mode). robot: a description name or file; on a
-    robot with an RCM base the paths are the thesis' about its port at home, in frame rcm."""
+    robot with an RCM base the paths are the thesis' about its port at home, in frame rcm. executor:
+    'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor) for the one process's nodes."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     from ctr_description.node_runtime import require_loopback, settle_heap, use_loopback
 
     use_loopback()  # a demo: DDS on this host only, unless the environment says otherwise
@@ -99,7 +103,14 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    if executor == "events":
+        # rclpy's C++ events executor (Jazzy, rclpy.experimental): the one process's callbacks cost far less
+        # than SingleThreadedExecutor's; side by side p99 target-to-command 10-13 vs 21-26 ms on the Cosserat rig
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        ex = EventsExecutor(context=ctx)
+    else:
+        ex = SingleThreadedExecutor(context=ctx)
     sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot)])
     # the snapping guard protects tubes that snap: on this simulated plant only if it runs the Cosserat model
     pol = PolicyNode(context=ctx, parameter_overrides=[
@@ -117,6 +128,7 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
         ex.add_node(n)
     settle_heap()
     results: dict = {}
+    retired: list = []  # path nodes done with, destroyed after the executor
     summary: dict = {"policy": policy, "mode": pol.p["mode"], "model": model, "robot": robot,
                      "speed_mm_s": speed * 1e3}
     try:
@@ -152,13 +164,17 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
                              "max_error_mm": float(err.max()), "control_rate_hz": rate, "samples": len(err)}
             say(f"  mean tracking error {err.mean():.3f} mm, max {err.max():.3f} mm over {len(err)} targets; "
                 f"control rate {rate:.1f} Hz")
+            # retired, not destroyed: the EventsExecutor drops a removed node's entities only at its next
+            # update, so a timer of a node destroyed now can still fire (InvalidHandle); cancelled, it cannot
+            for timer in path_node.timers:
+                timer.cancel()
             ex.remove_node(path_node)
-            path_node.destroy_node()
+            retired.append(path_node)
         stats = pol.stats()
         stats["snaps"] = int(sim.counts["snaps"])  # steps the simulated tubes snapped (Cosserat: a jump of the tip)
     finally:
         ex.shutdown()
-        for n in (sim, pol, mon):
+        for n in (sim, pol, mon, *retired):
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
         import gc
@@ -192,10 +208,12 @@ def main(argv: list[str] | None = None) -> int:
                          "docs/plant_and_model.md, 'The thesis paths on the exact mechanics')")
     ap.add_argument("--robot", default="rig_3tube",
                     help="robot description (name or file); rcm_3tube: the rig's tubes on an RCM base")
+    ap.add_argument("--executor", default="events", choices=EXECUTORS,
+                    help="rclpy executor of the demo's one process: events (EventsExecutor) or single")
     args = ap.parse_args(argv)
     t0 = time.monotonic()
     run(args.policy, args.mode, tuple(args.paths.split(",")), args.speed, out=args.out, model=args.model,
-        robot=args.robot)
+        robot=args.robot, executor=args.executor)
     print(f"ctr-demo: done in {time.monotonic() - t0:.1f} s")
     return 0
 

@@ -168,7 +168,10 @@ class PolicyNode(Node):
         self.pacing = CommandPacing(self.period)
         self.tick_start = time.monotonic()
         self.timer = self.create_timer(self.period, self.on_timer)
-        self.deferred = None  # the one-shot timer of a target answered later (command_pacing)
+        # the one answer to a target that came too soon after a command (command_pacing): one timer, kept and
+        # re-armed (period, reset) rather than created and destroyed per target, so that no executor (the
+        # EventsExecutor holds a timer until its next update) ever fires a destroyed one
+        self.deferred = self.create_timer(self.period, self.on_deferred, autostart=False)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(f"policy node: {p['mode']} with {type(controller).__name__} ({p['policy']}) "
                                f"on '{self.robot.name}' at {p['rate']:g} Hz")
@@ -233,8 +236,9 @@ class PolicyNode(Node):
             wait = self.pacing.new_target(time.monotonic())
             if wait == 0.0:
                 self.on_tick()
-            elif self.deferred is None:
-                self.deferred = self.create_timer(wait, self.on_deferred)
+            elif self.deferred.is_canceled():
+                self.deferred.timer_period_ns = max(int(wait * 1e9), 1)
+                self.deferred.reset()
 
     def on_stop(self, request, response):
         self.target = None
@@ -261,9 +265,7 @@ class PolicyNode(Node):
 
     def on_deferred(self) -> None:
         """The one-shot answer to a target that came less than the least spacing after a command."""
-        if self.deferred is not None:
-            self.destroy_timer(self.deferred)
-            self.deferred = None
+        self.deferred.cancel()
         if self.pacing.due(time.monotonic()):
             self.on_tick()
 
