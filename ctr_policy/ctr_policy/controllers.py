@@ -27,6 +27,7 @@ from ctr_sim.kinematics import KinematicModel
 from .control_state import ControlLimits, ControlState
 from .jacobian_estimator import EstimatorSettings, JacobianEstimator
 from .normalisation import ObsNormalisation
+from .stall_counter import StallCounter
 
 POLICY_DIR = Path(__file__).parent / "policies"
 SHIPPED_POLICY = POLICY_DIR / "rig_3tube_ppo"
@@ -243,7 +244,7 @@ class FeedbackDLSController(DLSController):
         # a row whose measured error has not improved for this many calls solves a Jacobian at every inner
         # iterate (Newton, not the chord): where J is ill-conditioned the chord's iterates can cycle
         self.fresh_after = fresh_after
-        self._best = self._since = self._goal = None
+        self.stall = StallCounter()  # any move of the goal is a new one
         # inner iterations reuse the step's (corrected) Jacobian, a chord method: on the Cosserat model a
         # Jacobian is 12 solves (central differences), and four of them were three quarters of the call;
         # with the branch-following model no worse on 500 targets (docs/plant_and_model.md)
@@ -305,20 +306,13 @@ class FeedbackDLSController(DLSController):
     def _stalled(self, state: ControlState) -> np.ndarray:
         """Rows whose measured error has not improved for `fresh_after` calls on a goal that stood still (a
         moving goal, tracked a step behind, is no stall)."""
-        err = np.linalg.norm(state.error, axis=1)
-        if self._best is None or self._best.shape != err.shape:
-            self._best, self._since, self._goal = err.copy(), np.zeros(len(err), dtype=np.int64), state.goal.copy()
-        new = np.any(state.goal != self._goal, axis=1)
-        self._goal[new] = state.goal[new]
-        better = new | (err < self._best - 1e-6)
-        self._best = np.where(better, err, self._best)
-        self._since = np.where(better, 0, self._since + 1)
-        return self._since >= self.fresh_after
+        self.stall.update(state.goal, np.linalg.norm(state.error, axis=1))
+        return self.stall.since >= self.fresh_after
 
     def reset(self) -> None:
         self.estimator.reset()
         self.branch.reset()
-        self._best = self._since = self._goal = None
+        self.stall.reset()
 
 
 class NumpyActor:
@@ -544,8 +538,7 @@ class HybridController(Controller):
         self.dls = dls or FeedbackDLSController(inner_iterations=4, active_joints=policy.active_joints)
         self.env_config = policy.env_config
         self.obs_tolerance = policy.obs_tolerance
-        self._goal: np.ndarray | None = None
-        self._best = self._since = np.zeros(0)
+        self.stall = StallCounter(goal_jump, tolerance=1e-5)
         self._latched = np.zeros(0, dtype=bool)
         self._plan: np.ndarray | None = None  # (N, n_joints) joint goals of planned rows
         self._planned = np.zeros(0, dtype=bool)  # rows moving to their plan
@@ -564,22 +557,17 @@ class HybridController(Controller):
 
     def _stalled(self, state: ControlState, err: np.ndarray) -> np.ndarray:
         """Rows whose best measured error is `patience` calls old (counted afresh on a new goal)."""
-        if self._goal is None or self._goal.shape != state.goal.shape:
-            self._goal, self._best = state.goal.copy(), err.copy()
-            self._since, self._latched = np.zeros(len(err), dtype=np.int64), np.zeros(len(err), dtype=bool)
+        if not self.stall.tracks(state.goal):
+            self._latched = np.zeros(len(err), dtype=bool)
             self._planned, self._tried = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=bool)
             self._resumed, self._handed = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=np.int64)
             self._leg, self._wp = np.zeros(len(err), dtype=bool), np.zeros(len(err), dtype=np.int64)
             self._queue = None
             self._plan = np.zeros_like(state.q)
-        new = np.linalg.norm(state.goal - self._goal, axis=1) > self.goal_jump
-        self._goal[new] = state.goal[new]
+        new = self.stall.update(state.goal, err)
         self._planned[new] = self._tried[new] = self._resumed[new] = self._leg[new] = False
-        better = (err < self._best - 1e-5) | new
-        self._best = np.where(better, err, self._best)
-        self._since = np.where(better, 0, self._since + 1)
         # once stalled, the refinement keeps the goal (handing back would undo its progress)
-        self._latched = (self._latched & ~new) | (self._since >= self.patience)
+        self._latched = (self._latched & ~new) | (self.stall.since >= self.patience)
         return self._latched
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
@@ -670,7 +658,8 @@ class HybridController(Controller):
             rows = np.flatnonzero(((err >= self.switch) & ~self._tried) | stuck)
             if rows.size == 0:
                 return
-            self._latched[rows], self._since[rows], self._best[rows] = False, 0, err[rows]
+            self._latched[rows] = False
+            self.stall.restart(rows, err)
             from ctr_sim.workspace import Workspace
 
             from .stable_planner import plan_stable_goals
@@ -738,7 +727,7 @@ class HybridController(Controller):
 
     def reset(self) -> None:
         self.dls.reset()
-        self._goal = None
+        self.stall.reset()
         self._plan = None
         self._q_last = None
         self._press = np.zeros(0, dtype=np.int64)
