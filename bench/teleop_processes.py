@@ -1,0 +1,230 @@
+"""The closed-loop teleoperation bar with every node in its own process, as `sim_teleop.launch.py` runs them.
+
+`ctr-demo` (and bench/teleop_loop.py) spin the simulated robot, the policy node and the path node in one
+process with one executor. Deployed, `ros2 launch ctr_description sim_teleop.launch.py` starts
+`sim_node`, `policy_node` and `path_node` as three processes, each spinning its node with `rclpy.spin`,
+with the launch file's parameter files (sim.yaml, policy.yaml, teleop.yaml) and `model:=cosserat`. This
+bench starts the same three executables the same way (there is no `launch` wheel here), one path node
+per path after the policy has reached the path's first point, and measures from outside over DDS what
+the demo measures inside: mean / max tracking error (target vs the measured tip at each new target), the
+command rate while the path runs, the policy node's target-to-command latency p50 / p99 and its compute
+time (its own `/diagnostics`), and the simulated tubes' snaps (the sim node's `/diagnostics`).
+
+Run: .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature] [--paths circle,line]
+[--speed 0.005] [--runs 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+CONFIG = ROOT / "ctr_description" / "config"
+
+
+def node_command(executable: str, name: str, params_file: str, **params: object) -> list[str]:
+    """The command line `launch_ros` builds for one node: its name, its parameter file, then overrides."""
+    cmd = [str(BIN / executable), "--ros-args", "-r", f"__node:={name}", "--params-file", str(CONFIG / params_file)]
+    for key, value in params.items():
+        cmd += ["-p", f"{key}:={value}"]
+    return cmd
+
+
+class Monitor:
+    """A node in this process: the tip, the target stream, command counts and the nodes' diagnostics."""
+
+    def __init__(self, ctx):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped, PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        self.node = rclpy.create_node("ctr_bench_monitor", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.tip: np.ndarray | None = None
+        self.target: np.ndarray | None = None
+        self.target_count = 0
+        self.commands = 0
+        self.diag: dict[str, dict[str, str]] = {}
+        n = self.node
+        n.create_subscription(PoseStamped, "tip_pose", self._on_tip, 10)
+        n.create_subscription(PointStamped, "target", self._on_target, 100)
+        n.create_subscription(JointState, "joint_commands", self._on_command, 100)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.pub = n.create_publisher(PointStamped, "target", 10)
+        self.msg = PointStamped()
+        self.msg.header.frame_id = "ctr_base"
+
+    def _on_tip(self, m) -> None:
+        self.tip = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+
+    def _on_target(self, m) -> None:
+        self.target = np.array([m.point.x, m.point.y, m.point.z])
+        self.target_count += 1
+
+    def _on_command(self, _m) -> None:
+        self.commands += 1
+
+    def _on_diag(self, m) -> None:
+        for st in m.status:
+            self.diag[st.name.split(":")[0]] = {kv.key: kv.value for kv in st.values}
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.002)
+
+    def send(self, point: np.ndarray) -> None:
+        self.msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.msg.point.x, self.msg.point.y, self.msg.point.z = (float(v) for v in point)
+        self.pub.publish(self.msg)
+
+
+def reach(mon: Monitor, point: np.ndarray, timeout: float, tolerance: float = 1e-3) -> float:
+    """Send `point` as the target until the measured tip has been within `tolerance` of it for 0.3 s."""
+    t0 = time.monotonic()
+    inside_since = None
+    while time.monotonic() - t0 < timeout:
+        mon.send(point)
+        mon.spin(0.05)
+        near = mon.tip is not None and np.linalg.norm(mon.tip - point) < tolerance
+        inside_since = (inside_since or time.monotonic()) if near else None
+        if inside_since is not None and time.monotonic() - inside_since > 0.3:
+            return time.monotonic() - t0
+    raise RuntimeError(f"the policy did not reach the path's start {np.round(point * 1e3, 2).tolist()} mm "
+                       f"within {timeout:.0f} s")
+
+
+def follow(mon: Monitor, proc: subprocess.Popen, duration: float, start: np.ndarray) -> dict:
+    """Sample the tracking error at each new target of a path that moves away from `start`, for its duration."""
+    desired, achieved = [], []
+    t_start = c0 = None
+    deadline = time.monotonic() + duration + 30.0
+    while time.monotonic() < deadline:
+        mon.spin(0.002)
+        if proc.poll() is not None:
+            raise RuntimeError(f"path_node exited with {proc.returncode}")
+        if mon.target is None or mon.tip is None:
+            continue
+        if t_start is None:
+            if np.linalg.norm(mon.target - start) < 1e-9:
+                continue  # the path node still holds the first point (start_delay)
+            t_start, c0 = time.monotonic(), mon.commands
+        if time.monotonic() - t_start > duration:
+            break
+        if not desired or not np.array_equal(desired[-1], mon.target):
+            desired.append(mon.target.copy())
+            achieved.append(mon.tip.copy())
+    if t_start is None:
+        raise RuntimeError("the path never started")
+    err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
+    rate = (mon.commands - c0) / max(time.monotonic() - t_start, 1e-9)
+    return {"mean_error_mm": float(err.mean()), "max_error_mm": float(err.max()), "samples": len(err),
+            "control_rate_hz": rate}
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Path) -> dict:
+    import rclpy
+
+    from ctr_description import load_robot
+    from ctr_teleop.path_node import make_path
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    mon = Monitor(ctx)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, cmd: list[str]) -> subprocess.Popen:
+        log = open(log_dir / f"{name}.log", "w")
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        procs.append(p)
+        return p
+
+    out: dict = {}
+    try:
+        start("sim_node", node_command("sim_node", "ctr_sim", "sim.yaml", robot=robot, model=model))
+        start("policy_node", node_command("policy_node", "ctr_policy", "policy.yaml", robot=robot, model=model))
+        t0 = time.monotonic()
+        while "ctr_policy" not in mon.diag or mon.tip is None:
+            if time.monotonic() - t0 > 120:
+                raise RuntimeError(f"the nodes did not come up within 120 s (logs in {log_dir})")
+            if any(p.poll() is not None for p in procs):
+                raise RuntimeError(f"a node exited at start-up (logs in {log_dir})")
+            mon.spin(0.1)
+        rob = load_robot(robot)
+        for name in paths:
+            path = make_path(name, speed, False, robot=rob, model=model)
+            first = path.at(0.0)
+            t_reach = reach(mon, first, timeout=60.0)
+            proc = start(f"path_node_{name}", node_command("path_node", "ctr_path", "teleop.yaml", robot=robot,
+                                                            model=model, path=name, speed=speed, start_delay=1.0))
+            r = follow(mon, proc, path.duration, first)
+            r["start_reached_s"] = t_reach
+            out[name] = r
+            stop(proc)
+            procs.remove(proc)
+        mon.spin(1.2)  # one more diagnostics period of both nodes
+        pol, sim = mon.diag.get("ctr_policy", {}), mon.diag.get("ctr_sim", {})
+        out.update({k: float(pol.get(k, "nan")) for k in ("latency_p50_ms", "latency_p99_ms", "inference_mean_ms",
+                                                          "inference_p99_ms")})
+        out["snaps"] = int(sim.get("snaps", -1))
+        out["mode"] = pol.get("mode", "?")
+    finally:
+        for p in procs:
+            stop(p)
+        mon.node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="cosserat", choices=("cosserat", "constant_curvature"))
+    ap.add_argument("--paths", default="circle,line")
+    ap.add_argument("--speed", type=float, default=0.005, help="path speed (m/s)")
+    ap.add_argument("--robot", default="rig_3tube")
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--logs", type=Path, default=Path("runs/bench_teleop_processes"))
+    args = ap.parse_args()
+    from ctr_description.node_runtime import require_loopback, use_loopback
+
+    use_loopback()  # DDS on this host only, unless the environment says otherwise
+    require_loopback()
+    paths = args.paths.split(",")
+    print(f"bench/teleop_processes.py: sim_node, policy_node, path_node as processes; robot {args.robot}, model "
+          f"{args.model}, {args.speed * 1e3:g} mm/s, {args.runs} run(s)", flush=True)
+    for i in range(args.runs):
+        r = run_once(args.model, paths, args.speed, args.robot, args.logs / f"run{i}")
+        cols = "; ".join(f"{p} {r[p]['mean_error_mm']:.3f} / {r[p]['max_error_mm']:.2f} mm, "
+                         f"{r[p]['control_rate_hz']:.0f} Hz" for p in paths)
+        ok = (all(r[p]["mean_error_mm"] <= 0.5 for p in paths) and r["latency_p99_ms"] <= 20.0 and r["snaps"] == 0)
+        print(f"  run {i + 1} ({r['mode']}): {cols}; latency p50 / p99 {r['latency_p50_ms']:.2f} / "
+              f"{r['latency_p99_ms']:.2f} ms; compute {r['inference_mean_ms']:.2f} ms mean; {r['snaps']} snaps  "
+              f"{'ok' if ok else 'MISSED'} (bars: mean <= 0.5 mm, p99 <= 20 ms, 0 snaps)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
