@@ -144,6 +144,7 @@ def test_bad_start_up_gives_one_line_and_exit_2(ros_env, tmp_path):
         (["haptic_node", "-p", "robot:=nonexistent"], ros_env, "parameter robot='nonexistent': no built-in robot"),
         (["gui_node", "-p", "max_rate:=0"], ros_env, "parameter max_rate=0: must be a finite number > 0"),
         (["fk_node"], not_loopback, "refusing to start: CTR_REQUIRE_LOOPBACK=1"),
+        (["path_node"], {**ros_env, "CTR_EXECUTOR": "multi"}, "CTR_EXECUTOR='multi' is not an executor"),
     ]
     procs = [(_run([str(BIN / exe), "--ros-args", *rest], env), want) for (exe, *rest), env, want in cases]
     for proc, want in procs:
@@ -258,3 +259,16 @@ def test_settle_heap_freezes_what_start_up_made():
     frozen, before, after = out.stdout.split()
     assert int(frozen) > 10_000
     assert float(after) < float(before)
+
+
+def test_executor_kind_is_the_node_default_unless_the_environment_names_one():
+    from ctr_description.node_params import NodeConfigError
+    from ctr_description.node_runtime import executor_kind, make_executor
+
+    assert executor_kind("single", {}) == "single"
+    assert executor_kind("events", {"CTR_EXECUTOR": " "}) == "events"
+    assert executor_kind("events", {"CTR_EXECUTOR": "single"}) == "single"
+    with pytest.raises(NodeConfigError, match="CTR_EXECUTOR='Events' is not an executor; use one of events, single"):
+        executor_kind("single", {"CTR_EXECUTOR": "Events"})
+    with pytest.raises(ValueError, match="executor must be one of"):
+        make_executor("multi")

@@ -116,22 +116,59 @@ def settle_heap() -> None:
     gc.freeze()
 
 
+EXECUTORS = ("events", "single")  # rclpy executors a node (or the demo's one process) can spin with
+EXECUTOR_VAR = "CTR_EXECUTOR"  # overrides the executor every node started by run_node spins with
+
+
+def make_executor(kind: str, context: Any = None):
+    """An rclpy executor: 'events' is rclpy's C++ EventsExecutor (Jazzy, `rclpy.experimental`), whose
+    callbacks cost far less than the SingleThreadedExecutor's ('single'); the 100 Hz control loop's
+    nodes spin with it (docs/plant_and_model.md, "The demo's executor"). It does not support guard
+    conditions, and a node removed from it keeps its timers until its next update, so a node is
+    destroyed only after the executor shuts down."""
+    if kind not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {kind!r}")
+    if kind == "events":
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=context)
+
+
+def executor_kind(default: str, env: Mapping[str, str] | None = None) -> str:
+    """The executor a node spins with: `CTR_EXECUTOR` if set (checked), else the node's default."""
+    kind = (os.environ if env is None else env).get(EXECUTOR_VAR, "").strip() or default
+    if kind not in EXECUTORS:
+        raise NodeConfigError(f"{EXECUTOR_VAR}={kind!r} is not an executor; use one of {', '.join(EXECUTORS)}")
+    return kind
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None,
-             done: Callable[[Any], bool] | None = None) -> None:
-    """Spin one node until Ctrl-C (or until `done(node)`); a configuration error exits 2 with one line."""
+             done: Callable[[Any], bool] | None = None, executor: str = "single") -> None:
+    """Spin one node until Ctrl-C (or until `done(node)`); a configuration error exits 2 with one line.
+    executor: 'single' or 'events' (`make_executor`), unless `CTR_EXECUTOR` says otherwise."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    try:
+        kind = executor_kind(executor)
+    except NodeConfigError as exc:
+        config_exit(exc)
     node = start_node(factory, args)
+    ex = make_executor(kind, node.context)
+    ex.add_node(node)
     settle_heap()
     try:
         if done is None:
-            rclpy.spin(node)
+            ex.spin()
         else:
-            while rclpy.ok() and not done(node):
-                rclpy.spin_once(node, timeout_sec=0.1)
+            while rclpy.ok(context=node.context) and not done(node):
+                ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

@@ -70,7 +70,6 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
 
 
 DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are placed for
-EXECUTORS = ("events", "single")  # rclpy executors the demo's one process can spin its nodes with
 
 
 def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("circle", "line"),
@@ -83,15 +82,15 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     model, closed_loop on the other (closed_loop.default_mode). robot: a description name or file; on a
     robot with an RCM base the paths are the thesis' about its port at home, in frame rcm. executor:
     'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor) for the one process's nodes."""
+    from ctr_description.node_runtime import EXECUTORS, make_executor, require_loopback, settle_heap, use_loopback
+
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
-    from ctr_description.node_runtime import require_loopback, settle_heap, use_loopback
 
     use_loopback()  # a demo: DDS on this host only, unless the environment says otherwise
     require_loopback()
     import rclpy
     from geometry_msgs.msg import PointStamped, PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
@@ -103,14 +102,8 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    if executor == "events":
-        # rclpy's C++ events executor (Jazzy, rclpy.experimental): the one process's callbacks cost far less
-        # than SingleThreadedExecutor's; side by side p99 target-to-command 10-13 vs 21-26 ms on the Cosserat rig
-        from rclpy.experimental.events_executor import EventsExecutor
-
-        ex = EventsExecutor(context=ctx)
-    else:
-        ex = SingleThreadedExecutor(context=ctx)
+    # the events executor's callbacks cost far less: p99 target-to-command 12.7-16.4 vs 22-28 ms on the Cosserat rig
+    ex = make_executor(executor, ctx)
     sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot)])
     # the snapping guard protects tubes that snap: on this simulated plant only if it runs the Cosserat model
     pol = PolicyNode(context=ctx, parameter_overrides=[
@@ -208,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
                          "docs/plant_and_model.md, 'The thesis paths on the exact mechanics')")
     ap.add_argument("--robot", default="rig_3tube",
                     help="robot description (name or file); rcm_3tube: the rig's tubes on an RCM base")
+    from ctr_description.node_runtime import EXECUTORS
+
     ap.add_argument("--executor", default="events", choices=EXECUTORS,
                     help="rclpy executor of the demo's one process: events (EventsExecutor) or single")
     args = ap.parse_args(argv)
