@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -272,3 +274,26 @@ def test_executor_kind_is_the_node_default_unless_the_environment_names_one():
         executor_kind("single", {"CTR_EXECUTOR": "Events"})
     with pytest.raises(ValueError, match="executor must be one of"):
         make_executor("multi")
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_a_node_process_spins_its_timers_on_either_executor(ros, ros_env, executor):
+    """run_node on CTR_EXECUTOR's executor: sim_node publishes its tip at its rate (EventsExecutor.spin()
+    alone fires no timers in rclpy 7.1), and Ctrl-C ends it with exit 0 and no traceback."""
+    from geometry_msgs.msg import PoseStamped
+
+    node = _node(ros, f"tip_probe_{executor}")
+    got: list = []
+    node.create_subscription(PoseStamped, f"probe_{executor}/tip_pose", got.append, 100)
+    proc = _run([str(BIN / "sim_node"), "--ros-args", "-r", f"__ns:=/probe_{executor}", "-p", "rate:=50.0"],
+                {**ros_env, "CTR_EXECUTOR": executor})
+    try:
+        assert ros.wait_for(lambda: len(got) >= 5, timeout=60), (executor, len(got))
+        n0, t0 = len(got), time.monotonic()
+        time.sleep(2.0)
+        rate = (len(got) - n0) / (time.monotonic() - t0)
+        assert rate > 25.0, (executor, rate)  # 50 Hz asked; a spin that runs no timers publishes nothing
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "Traceback" not in out + err, (proc.returncode, err)

@@ -161,11 +161,10 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None,
     ex.add_node(node)
     settle_heap()
     try:
-        if done is None:
-            ex.spin()
-        else:
-            while rclpy.ok(context=node.context) and not done(node):
-                ex.spin_once(timeout_sec=0.1)
+        # spin_once in a loop, never ex.spin(): rclpy 7.1's EventsExecutor.spin() fires no timers
+        # (measured: no tick of a 100 Hz timer in 4 s, while spin_once ran all 300 in 3 s).
+        while rclpy.ok(context=node.context) and not (done is not None and done(node)):
+            ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
