@@ -1,17 +1,18 @@
 """The closed-loop teleoperation bar with every node in its own process, as `sim_teleop.launch.py` runs them.
 
 `ctr-demo` (and bench/teleop_loop.py) spin the simulated robot, the policy node and the path node in one
-process with one executor. Deployed, `ros2 launch ctr_description sim_teleop.launch.py` starts
-`sim_node`, `policy_node` and `path_node` as three processes, each spinning its node with `rclpy.spin`,
-with the launch file's parameter files (sim.yaml, policy.yaml, teleop.yaml) and `model:=cosserat`. This
-bench starts the same three executables the same way (there is no `launch` wheel here), one path node
-per path after the policy has reached the path's first point, and measures from outside over DDS what
-the demo measures inside: mean / max tracking error (target vs the measured tip at each new target), the
-command rate while the path runs, the policy node's target-to-command latency p50 / p99 and its compute
-time (its own `/diagnostics`), and the simulated tubes' snaps (the sim node's `/diagnostics`).
+process with one executor. Deployed, `ros2 launch ctr_description sim_teleop.launch.py` starts `sim_node`,
+`policy_node` and `path_node` as three processes, each spinning its node on run_node's executor
+(`CTR_EXECUTOR`: single by default, or events), with the launch file's parameter files (sim.yaml, policy.yaml,
+teleop.yaml) and `model:=cosserat`. This bench starts the same three executables the same way (there is no
+`launch` wheel here), one path node per path after the policy has reached the path's first point, and measures
+from outside over DDS what the demo measures inside: mean / max tracking error (target vs the measured tip at
+each new target; per run a CSV trace per path and a PNG of the error along it, under --logs), the command rate
+while the path runs, the policy node's target-to-command latency p50 / p99 and its compute time (its own
+`/diagnostics`), and the simulated tubes' snaps (the sim node's `/diagnostics`).
 
-Run: .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature] [--paths circle,line]
-[--speed 0.005] [--runs 1]
+Run: [CTR_EXECUTOR=events] .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature]
+[--paths circle,line] [--speed 0.005] [--runs 1]
 """
 
 from __future__ import annotations
@@ -108,7 +109,7 @@ def reach(mon: Monitor, point: np.ndarray, timeout: float, tolerance: float = 1e
 
 def follow(mon: Monitor, proc: subprocess.Popen, duration: float, start: np.ndarray) -> dict:
     """Sample the tracking error at each new target of a path that moves away from `start`, for its duration."""
-    desired, achieved = [], []
+    desired, achieved, stamps = [], [], []
     t_start = c0 = None
     deadline = time.monotonic() + duration + 30.0
     while time.monotonic() < deadline:
@@ -126,12 +127,14 @@ def follow(mon: Monitor, proc: subprocess.Popen, duration: float, start: np.ndar
         if not desired or not np.array_equal(desired[-1], mon.target):
             desired.append(mon.target.copy())
             achieved.append(mon.tip.copy())
+            stamps.append(time.monotonic() - t_start)
     if t_start is None:
         raise RuntimeError("the path never started")
     err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
     rate = (mon.commands - c0) / max(time.monotonic() - t_start, 1e-9)
     return {"mean_error_mm": float(err.mean()), "max_error_mm": float(err.max()), "samples": len(err),
-            "control_rate_hz": rate}
+            "control_rate_hz": rate, "trace": np.column_stack([stamps, np.array(desired) * 1e3,
+                                                               np.array(achieved) * 1e3, err])}
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -182,6 +185,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
                                                             model=model, path=name, speed=speed, start_delay=1.0))
             r = follow(mon, proc, path.duration, first)
             r["start_reached_s"] = t_reach
+            np.savetxt(log_dir / f"{name}_tracking.csv", r.pop("trace"), delimiter=",", fmt="%.5f",
+                       header="t_s,target_x_mm,target_y_mm,target_z_mm,tip_x_mm,tip_y_mm,tip_z_mm,error_mm")
             out[name] = r
             stop(proc)
             procs.remove(proc)
@@ -196,6 +201,27 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
             stop(p)
         mon.node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+    return out
+
+
+def plot_errors(log_dir: Path, paths: list[str]) -> Path:
+    """Tracking error against time along each path (from the run's `<path>_tracking.csv`), as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(paths), 1, figsize=(8, 2.6 * len(paths)), squeeze=False)
+    for ax, name in zip(axes[:, 0], paths, strict=True):
+        trace = np.loadtxt(log_dir / f"{name}_tracking.csv", delimiter=",", ndmin=2)
+        ax.plot(trace[:, 0], trace[:, 7], lw=0.8)
+        ax.axhline(0.5, color="k", ls=":", lw=0.8)
+        ax.set(title=f"{name}: mean {trace[:, 7].mean():.3f} mm", xlabel="time along the path (s)",
+               ylabel="target - tip (mm)")
+    fig.tight_layout()
+    out = log_dir / "tracking_error.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
     return out
 
 
@@ -223,6 +249,7 @@ def main() -> int:
         print(f"  run {i + 1} ({r['mode']}): {cols}; latency p50 / p99 {r['latency_p50_ms']:.2f} / "
               f"{r['latency_p99_ms']:.2f} ms; compute {r['inference_mean_ms']:.2f} ms mean; {r['snaps']} snaps  "
               f"{'ok' if ok else 'MISSED'} (bars: mean <= 0.5 mm, p99 <= 20 ms, 0 snaps)", flush=True)
+        print(f"    traces and plot: {plot_errors(args.logs / f'run{i}', paths)}", flush=True)
     return 0
 
 

@@ -295,5 +295,10 @@ def test_a_node_process_spins_its_timers_on_either_executor(ros, ros_env, execut
         assert rate > 25.0, (executor, rate)  # 50 Hz asked; a spin that runs no timers publishes nothing
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+            pytest.fail(f"sim_node on {executor} ignored Ctrl-C for 30 s")
     assert proc.returncode == 0 and "Traceback" not in out + err, (proc.returncode, err)

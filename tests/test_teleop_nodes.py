@@ -135,6 +135,19 @@ def test_path_node_publishes_the_preset_at_its_speed(ros, preset, model):
     assert d.max() < 1e-4  # every target lies on the path
 
 
+def test_path_node_starts_its_clock_at_its_first_tick(ros):
+    """Start-up time between construction and the first spin does not eat the start delay: the first
+    targets are the path's start (before, a fresh process's first target was 0.7 s along the path)."""
+    lis = Listener(ros)
+    node = PathNode(context=ros.context, parameter_overrides=[
+        Parameter("path", value="line"), Parameter("speed", value=0.005), Parameter("start_delay", value=2.0)])
+    time.sleep(2.5)  # longer than the start delay, before anything spins the node
+    ros.add(node)
+    assert ros.wait_for(lambda: len(lis.targets) > 5, timeout=10)
+    first = np.array([lis.targets[0].point.x, lis.targets[0].point.y, lis.targets[0].point.z])
+    np.testing.assert_allclose(first, node.path.at(0.0), atol=1e-9)
+
+
 def test_path_node_rejects_a_bad_file(ros, tmp_path):
     from ctr_description.node_params import NodeConfigError
 

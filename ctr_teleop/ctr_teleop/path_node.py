@@ -49,16 +49,25 @@ class PathNode(Node):
             self.out.report(WARN, f"{int(outside.sum())} of {len(outside)} path points are outside the reachable "
                             "workspace" + ("; they will be clamped" if self.out.clamp_enabled else ""))
         self.start_delay = p["start_delay"]
-        self.t0 = self.get_clock().now()
+        self.out.clamp(self.path.at(0.0))  # compiles the workspace clamp now, not in the first tick
+        # the path's clock starts at the first tick: start-up work after construction (the executor, a
+        # process's first spin) must not eat the start delay; measured in a fresh path_node process, the
+        # first target was 0.7 s along the path (3.5 mm from its start at 5 mm/s)
+        self.t0 = None
         self.done = False
         self.create_timer(1.0 / p["rate"], self.on_tick)
         self.get_logger().info(f"path '{self.path.name}': {self.path.length * 1e3:.1f} mm at "
                                f"{self.path.speed * 1e3:g} mm/s ({self.path.duration:.1f} s), loop={self.path.loop}")
 
     def elapsed(self) -> float:
+        """Seconds along the path; negative during the start delay and before the first tick."""
+        if self.t0 is None:
+            return -self.start_delay
         return (self.get_clock().now() - self.t0).nanoseconds * 1e-9 - self.start_delay
 
     def on_tick(self) -> None:
+        if self.t0 is None:
+            self.t0 = self.get_clock().now()
         t = self.elapsed()
         self.out.publish(self.out.clamp(self.path.at(max(t, 0.0))))
         if not self.done and not self.path.loop and t > self.path.duration:
