@@ -40,18 +40,20 @@ def _space_file(tmp_path: Path, **changes) -> Path:
 
 def test_shipped_spaces_are_valid_and_hold_the_thesis_table_3_2_values():
     names = sorted(p.stem for p in SEARCH_DIR.glob("*.yaml"))
-    assert names == ["a2c", "ddpg_her", "ppo", "ppo_budget", "sac", "td3"]
+    assert names == ["a2c", "ddpg_her", "ppo", "ppo_budget", "ppo_local", "sac", "td3"]
     for n in names:
         load_space(n)
-    # the fixed-cost space of the 60-minute study holds the shipped ppo.yaml (its baseline is a point of it)
+    # the spaces of the two studies (fixed-cost, and near the shipped config) hold the shipped ppo.yaml:
+    # its baseline is a point of each
     import yaml
 
     shipped = yaml.safe_load((SEARCH_DIR.parent / "ppo.yaml").read_text())
-    for p in load_space("ppo_budget").params:
-        node = shipped
-        for part in p.key.split("."):
-            node = node[part]
-        assert p.contains(node), (p.key, node)
+    for space in ("ppo_budget", "ppo_local"):
+        for p in load_space(space).params:
+            node = shipped
+            for part in p.key.split("."):
+                node = node[part]
+            assert p.contains(node), (space, p.key, node)
     # [Thesis] Table 3.2: every tuned value must be a point of our default space
     table = {"ppo": {"algo_kwargs.n_steps": 512, "algo_kwargs.batch_size": 32, "algo_kwargs.gamma": 0.9,
                      "algo_kwargs.learning_rate": 3e-4, "algo_kwargs.n_epochs": 4, "algo_kwargs.vf_coef": 0.45,
