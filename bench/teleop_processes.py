@@ -182,7 +182,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
             first = path.at(0.0)
             t_reach = reach(mon, first, timeout=60.0)
             proc = start(f"path_node_{name}", node_command("path_node", "ctr_path", "teleop.yaml", robot=robot,
-                                                            model=model, path=name, speed=speed, start_delay=1.0))
+                                                            model=model, path=name, speed=speed, start_delay=1.0,
+                                                            wait_for_subscribers=2))
             r = follow(mon, proc, path.duration, first)
             r["start_reached_s"] = t_reach
             np.savetxt(log_dir / f"{name}_tracking.csv", r.pop("trace"), delimiter=",", fmt="%.5f",

@@ -148,6 +148,21 @@ def test_path_node_starts_its_clock_at_its_first_tick(ros):
     np.testing.assert_allclose(first, node.path.at(0.0), atol=1e-9)
 
 
+def test_path_node_holds_its_start_until_target_has_a_subscriber(ros):
+    """Over DDS a controller can match seconds after the path node starts: the path waits for it (before, its
+    first target could be far along the path, a jump the hybrid planned for while the target ran on)."""
+    node = ros.add(PathNode(context=ros.context, parameter_overrides=[
+        Parameter("path", value="line"), Parameter("speed", value=0.02), Parameter("start_delay", value=0.0)]))
+    time.sleep(1.5)  # spinning, with nobody on `target`: 30 mm along the line at 20 mm/s if it did not wait
+    assert node.t0 is None and node.elapsed() == 0.0
+    lis = Listener(ros)
+    assert ros.wait_for(lambda: len(lis.targets) > 40, timeout=10)
+    first = np.array([lis.targets[0].point.x, lis.targets[0].point.y, lis.targets[0].point.z])
+    assert np.linalg.norm(first - node.path.at(0.0)) < 2e-3  # at most 0.1 s along (the reader's side matching)
+    pts = np.array([[m.point.x, m.point.y, m.point.z] for m in lis.targets])
+    assert np.linalg.norm(pts[-1] - pts[0]) > 5e-3  # and then the path runs
+
+
 def test_path_node_rejects_a_bad_file(ros, tmp_path):
     from ctr_description.node_params import NodeConfigError
 

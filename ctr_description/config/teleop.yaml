@@ -34,5 +34,6 @@ ctr_path:
     speed: 0.005                    # m/s
     loop: false
     rate: 100.0
-    start_delay: 1.0
+    start_delay: 1.0               # s, from the first tick with wait_for_subscribers matched
+    wait_for_subscribers: 1        # hold the first point until `target` has this many subscribers
     units: m                        # units of waypoint files: m | mm

@@ -39,6 +39,10 @@ class PathNode(Node):
             "start_delay": declare(self, "start_delay", 1.0, minimum=0.0, maximum=3600.0,
                                    description="wait before the path starts (s)"),
             "units": declare(self, "units", "m", choices=("m", "mm"), description="units of a waypoint file"),
+            "wait_for_subscribers": declare(
+                self, "wait_for_subscribers", 1, minimum=0, maximum=100,
+                description="the path's clock starts once `target` has this many matched subscriptions (0: at "
+                            "once); until then the first point is held"),
         }
         try:
             self.path = make_path(p["path"], p["speed"], p["loop"], p["units"], self.out.robot, self.out.model)
@@ -54,19 +58,33 @@ class PathNode(Node):
         # process's first spin) must not eat the start delay; measured in a fresh path_node process, the
         # first target was 0.7 s along the path (3.5 mm from its start at 5 mm/s)
         self.t0 = None
+        # DDS discovery takes from milliseconds to over a second: a path started before the controller had
+        # matched lost its start unseen (measured over three processes: the policy's first target 4.7 mm along
+        # the line, 0.94 s of it, a jump it planned for while the target ran on; 1 of 5 runs)
+        self.wait_for = p["wait_for_subscribers"]
+        self.waiting_reported = False
         self.done = False
         self.create_timer(1.0 / p["rate"], self.on_tick)
         self.get_logger().info(f"path '{self.path.name}': {self.path.length * 1e3:.1f} mm at "
                                f"{self.path.speed * 1e3:g} mm/s ({self.path.duration:.1f} s), loop={self.path.loop}")
 
     def elapsed(self) -> float:
-        """Seconds along the path; negative during the start delay and before the first tick."""
+        """Seconds along the path; negative during the start delay and until the clock starts (the first tick
+        with `wait_for_subscribers` matched)."""
         if self.t0 is None:
             return -self.start_delay
         return (self.get_clock().now() - self.t0).nanoseconds * 1e-9 - self.start_delay
 
     def on_tick(self) -> None:
         if self.t0 is None:
+            matched = self.out.pub.get_subscription_count()
+            if matched < self.wait_for:
+                if not self.waiting_reported:
+                    self.waiting_reported = True
+                    self.get_logger().info(f"holding the path's first point until `target` has {self.wait_for} "
+                                           f"subscriber(s) ({matched} now)")
+                self.out.publish(self.out.clamp(self.path.at(0.0)))
+                return
             self.t0 = self.get_clock().now()
         t = self.elapsed()
         self.out.publish(self.out.clamp(self.path.at(max(t, 0.0))))
