@@ -9,7 +9,8 @@ teleop.yaml) and `model:=cosserat`. This bench starts the same three executables
 from outside over DDS what the demo measures inside: mean / max tracking error (target vs the measured tip at
 each new target; per run a CSV trace per path and a PNG of the error along it, under --logs), the command rate
 while the path runs, the policy node's target-to-command latency p50 / p99 and its compute time (its own
-`/diagnostics`), and the simulated tubes' snaps (the sim node's `/diagnostics`).
+`/diagnostics`, with its longest tick and the ticks over 5 periods: a hybrid's plan), and the simulated
+tubes' snaps (the sim node's `/diagnostics`).
 
 Run: [CTR_EXECUTOR=events] .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature]
 [--paths circle,line] [--speed 0.005] [--runs 1]
@@ -194,7 +195,7 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
         mon.spin(1.2)  # one more diagnostics period of both nodes
         pol, sim = mon.diag.get("ctr_policy", {}), mon.diag.get("ctr_sim", {})
         out.update({k: float(pol.get(k, "nan")) for k in ("latency_p50_ms", "latency_p99_ms", "inference_mean_ms",
-                                                          "inference_p99_ms")})
+                                                          "inference_p99_ms", "inference_max_ms", "overruns")})
         out["snaps"] = int(sim.get("snaps", -1))
         out["mode"] = pol.get("mode", "?")
     finally:
@@ -248,7 +249,8 @@ def main() -> int:
                          f"{r[p]['control_rate_hz']:.0f} Hz" for p in paths)
         ok = (all(r[p]["mean_error_mm"] <= 0.5 for p in paths) and r["latency_p99_ms"] <= 20.0 and r["snaps"] == 0)
         print(f"  run {i + 1} ({r['mode']}): {cols}; latency p50 / p99 {r['latency_p50_ms']:.2f} / "
-              f"{r['latency_p99_ms']:.2f} ms; compute {r['inference_mean_ms']:.2f} ms mean; {r['snaps']} snaps  "
+              f"{r['latency_p99_ms']:.2f} ms; compute {r['inference_mean_ms']:.2f} ms mean, "
+              f"{r['inference_max_ms']:.0f} ms max, {r['overruns']:.0f} ticks over 5 periods; {r['snaps']} snaps  "
               f"{'ok' if ok else 'MISSED'} (bars: mean <= 0.5 mm, p99 <= 20 ms, 0 snaps)", flush=True)
         print(f"    traces and plot: {plot_errors(args.logs / f'run{i}', paths)}", flush=True)
     return 0

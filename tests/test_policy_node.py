@@ -124,3 +124,24 @@ def test_tracker_uses_the_node_robot_for_model_based_control_and_the_training_ro
 
         tr = Tracker(make_tracker_controller("shipped", "closed_loop"), robot="curriculum_3tube")
         assert tr.robot.name == "rig_3tube"  # a policy only knows the robot it was trained on
+
+
+def test_a_tick_that_overruns_is_counted_and_reported(ros):
+    """A controller call of many periods (a hybrid's Cosserat plan: 0.3-0.5 s) leaves the robot without
+    commands: the p99 hides a few such ticks, so /diagnostics counts them and says so."""
+    loop = Loop(ros)
+    delta = loop.policy.tracker.controller.delta
+    calls = []
+
+    def slow_once(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            time.sleep(0.12)  # 12 periods at 100 Hz
+        return delta(*args, **kwargs)
+
+    loop.policy.tracker.controller.delta = slow_once
+    loop.send(reachable_target(2))
+    assert ros.wait_for(lambda: "for one tick" in loop.diag_text(), timeout=10)
+    assert loop.policy.stats()["overruns"] == 1 and loop.policy.stats()["inference_max_ms"] >= 120.0
+    values = {kv.key: kv.value for d in loop.diags for st in d.status for kv in st.values}
+    assert values["overruns"] == "1"

@@ -177,8 +177,8 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
                     for k, v in results.items()})
     summary.update(stats)
     say(f"  target-to-command latency p50 {stats['latency_p50_ms']:.2f} ms, p99 {stats['latency_p99_ms']:.2f} ms; "
-        f"policy inference {stats['inference_mean_ms']:.3f} ms mean, {stats['inference_p99_ms']:.3f} ms p99; "
-        f"{stats['snaps']} snaps")
+        f"policy inference {stats['inference_mean_ms']:.3f} ms mean, {stats['inference_p99_ms']:.3f} ms p99, "
+        f"{stats['inference_max_ms']:.0f} ms max ({stats['overruns']} ticks over 5 periods); {stats['snaps']} snaps")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _plot(results, out / "demo_paths.png")

@@ -49,6 +49,7 @@ from .controllers import HybridController, PolicyLoadError
 from .tip_estimator import TIP_INPUTS, TipInput
 
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
+OVERRUN_PERIODS = 5  # a tick whose controller took longer than this many periods is reported
 
 
 class PolicyNode(Node):
@@ -321,7 +322,12 @@ class PolicyNode(Node):
             slid = self.guard.check_path(self.q, self.guard.slide(self.q, res.command)[0])
             if slid.fraction > 0.0:
                 guarded, along = GuardResult(slid.command, 0.0, slid.stability, guarded.reason), True
-        self.compute.append(res.compute_s + time.perf_counter() - t0)
+        spent = res.compute_s + time.perf_counter() - t0
+        self.compute.append(spent)
+        if spent > OVERRUN_PERIODS / float(self.p["rate"]) and not self.notes:
+            # a hybrid's joint-space plan on the Cosserat model (0.3-0.5 s): the robot held its last command
+            self.notes.append((WARN, f"the controller took {spent * 1e3:.0f} ms for one tick "
+                                     f"({spent * float(self.p['rate']):.0f} periods): no commands meanwhile"))
         self.steps_on_target += 1
         if guarded.limited:
             self.limited_commands += 1
@@ -368,14 +374,17 @@ class PolicyNode(Node):
         self.publish_diagnostics()
 
     def stats(self) -> dict[str, float]:
-        """Latency (target stamp -> first command) and controller time percentiles, in ms."""
+        """Latency (target stamp -> first command) and controller time percentiles, in ms, over the last
+        5000 ticks; and how many of those ticks overran."""
         lat = np.array(self.latencies) * 1e3
         comp = np.array(self.compute) * 1e3
         def pct(a, q):
             return (float(np.percentile(a, q)) if len(a) else float("nan"))
         return {"latency_p50_ms": pct(lat, 50), "latency_p99_ms": pct(lat, 99),
                 "inference_mean_ms": float(comp.mean()) if len(comp) else float("nan"),
-                "inference_p99_ms": pct(comp, 99)}
+                "inference_p99_ms": pct(comp, 99), "inference_max_ms": float(comp.max()) if len(comp) else float("nan"),
+                # ticks whose controller time exceeded OVERRUN_PERIODS periods (the p99 hides a few long ones)
+                "overruns": int(np.sum(comp > OVERRUN_PERIODS * 1e3 / float(self.p["rate"])))}
 
     def calibration_status(self) -> dict[str, object]:
         """Diagnostics keys of the online calibration (none when it is off)."""
