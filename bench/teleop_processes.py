@@ -8,12 +8,14 @@ teleop.yaml) and `model:=cosserat`. This bench starts the same three executables
 `launch` wheel here), one path node per path after the policy has reached the path's first point, and measures
 from outside over DDS what the demo measures inside: mean / max tracking error (target vs the measured tip at
 each new target; per run a CSV trace per path and a PNG of the error along it, under --logs), the command rate
-while the path runs, the policy node's target-to-command latency p50 / p99 and its compute time (its own
+while the path runs, the wait from each target to the next command (both as they arrive at the bench's
+monitor: every target counts, also those the policy node never saw), the policy node's own
+target-to-command latency p50 / p99 and its compute time (its own
 `/diagnostics`, with its longest tick and the ticks over 5 periods: a hybrid's plan), and the simulated
 tubes' snaps (the sim node's `/diagnostics`).
 
 Run: [CTR_EXECUTOR=events] .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature]
-[--paths circle,line] [--speed 0.005] [--runs 1]
+[--paths circle,line] [--speed 0.005] [--runs 1] [--policy-param NAME:=VALUE ...]
 """
 
 from __future__ import annotations
@@ -58,6 +60,8 @@ class Monitor:
         self.target: np.ndarray | None = None
         self.target_count = 0
         self.commands = 0
+        self.target_times: list[float] = []  # when each target and each command arrived here (monotonic)
+        self.command_times: list[float] = []
         self.diag: dict[str, dict[str, str]] = {}
         n = self.node
         n.create_subscription(PoseStamped, "tip_pose", self._on_tip, 10)
@@ -74,9 +78,11 @@ class Monitor:
     def _on_target(self, m) -> None:
         self.target = np.array([m.point.x, m.point.y, m.point.z])
         self.target_count += 1
+        self.target_times.append(time.monotonic())
 
     def _on_command(self, _m) -> None:
         self.commands += 1
+        self.command_times.append(time.monotonic())
 
     def _on_diag(self, m) -> None:
         for st in m.status:
@@ -133,9 +139,19 @@ def follow(mon: Monitor, proc: subprocess.Popen, duration: float, start: np.ndar
         raise RuntimeError("the path never started")
     err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
     rate = (mon.commands - c0) / max(time.monotonic() - t_start, 1e-9)
+    trace = np.column_stack([stamps, np.array(desired) * 1e3, np.array(achieved) * 1e3, err])
     return {"mean_error_mm": float(err.mean()), "max_error_mm": float(err.max()), "samples": len(err),
-            "control_rate_hz": rate, "trace": np.column_stack([stamps, np.array(desired) * 1e3,
-                                                               np.array(achieved) * 1e3, err])}
+            "control_rate_hz": rate, "next_command_ms": next_command(mon, t_start, time.monotonic()), "trace": trace}
+
+
+def next_command(mon: Monitor, t0: float, t1: float) -> np.ndarray:
+    """For each target that arrived here in [t0, t1], the wait until the next command arrived (ms): what the
+    policy node's own latency misses, the targets it never saw (superseded while a tick ran long)."""
+    targets = np.array([t for t in mon.target_times if t0 <= t <= t1])
+    commands = np.array(mon.command_times)
+    k = np.searchsorted(commands, targets)
+    ok = k < len(commands)
+    return (commands[k[ok]] - targets[ok]) * 1e3
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -148,7 +164,8 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Path) -> dict:
+def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Path,
+             policy_params: dict[str, str] | None = None) -> dict:
     import rclpy
 
     from ctr_description import load_robot
@@ -169,7 +186,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
     out: dict = {}
     try:
         start("sim_node", node_command("sim_node", "ctr_sim", "sim.yaml", robot=robot, model=model))
-        start("policy_node", node_command("policy_node", "ctr_policy", "policy.yaml", robot=robot, model=model))
+        start("policy_node", node_command("policy_node", "ctr_policy", "policy.yaml", robot=robot, model=model,
+                                          **(policy_params or {})))
         t0 = time.monotonic()
         while "ctr_policy" not in mon.diag or mon.tip is None:
             if time.monotonic() - t0 > 120:
@@ -193,6 +211,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
             stop(proc)
             procs.remove(proc)
         mon.spin(1.2)  # one more diagnostics period of both nodes
+        gaps = np.concatenate([out[p].pop("next_command_ms") for p in paths])
+        out["next_command_p99_ms"], out["next_command_max_ms"] = float(np.percentile(gaps, 99)), float(gaps.max())
         pol, sim = mon.diag.get("ctr_policy", {}), mon.diag.get("ctr_sim", {})
         out.update({k: float(pol.get(k, "nan")) for k in ("latency_p50_ms", "latency_p99_ms", "inference_mean_ms",
                                                           "inference_p99_ms", "inference_max_ms", "overruns")})
@@ -235,22 +255,32 @@ def main() -> int:
     ap.add_argument("--robot", default="rig_3tube")
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--logs", type=Path, default=Path("runs/bench_teleop_processes"))
+    ap.add_argument("--policy-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a policy_node parameter over policy.yaml's (repeatable), e.g. plan_in_background:=false")
     args = ap.parse_args()
+    policy_params = {}
+    for item in args.policy_param:
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            ap.error(f"--policy-param wants NAME:=VALUE, got {item!r}")
+        policy_params[name] = value
     from ctr_description.node_runtime import require_loopback, use_loopback
 
     use_loopback()  # DDS on this host only, unless the environment says otherwise
     require_loopback()
     paths = args.paths.split(",")
     print(f"bench/teleop_processes.py: sim_node, policy_node, path_node as processes; robot {args.robot}, model "
-          f"{args.model}, {args.speed * 1e3:g} mm/s, {args.runs} run(s)", flush=True)
+          f"{args.model}, {args.speed * 1e3:g} mm/s, {args.runs} run(s)"
+          + "".join(f"; policy_node {k}:={v}" for k, v in policy_params.items()), flush=True)
     for i in range(args.runs):
-        r = run_once(args.model, paths, args.speed, args.robot, args.logs / f"run{i}")
+        r = run_once(args.model, paths, args.speed, args.robot, args.logs / f"run{i}", policy_params)
         cols = "; ".join(f"{p} {r[p]['mean_error_mm']:.3f} / {r[p]['max_error_mm']:.2f} mm, "
                          f"{r[p]['control_rate_hz']:.0f} Hz" for p in paths)
         ok = (all(r[p]["mean_error_mm"] <= 0.5 for p in paths) and r["latency_p99_ms"] <= 20.0 and r["snaps"] == 0)
         print(f"  run {i + 1} ({r['mode']}): {cols}; latency p50 / p99 {r['latency_p50_ms']:.2f} / "
               f"{r['latency_p99_ms']:.2f} ms; compute {r['inference_mean_ms']:.2f} ms mean, "
-              f"{r['inference_max_ms']:.0f} ms max, {r['overruns']:.0f} ticks over 5 periods; {r['snaps']} snaps  "
+              f"{r['inference_max_ms']:.0f} ms max, {r['overruns']:.0f} ticks over 5 periods; target to next command "
+              f"p99 {r['next_command_p99_ms']:.1f} / max {r['next_command_max_ms']:.0f} ms; {r['snaps']} snaps  "
               f"{'ok' if ok else 'MISSED'} (bars: mean <= 0.5 mm, p99 <= 20 ms, 0 snaps)", flush=True)
         print(f"    traces and plot: {plot_errors(args.logs / f'run{i}', paths)}", flush=True)
     return 0

@@ -208,3 +208,14 @@ def test_jacobian_matches_finite_differences_of_tip_position(robot):
         fd = (ref.solve(q + dq, initial_guess=uz0, n_points=None).position
               - ref.solve(q - dq, initial_guess=uz0, n_points=None).position) / (2 * h)
         np.testing.assert_allclose(J[:, :, j], fd, atol=1e-6 + 1e-4 * np.abs(fd).max())
+
+
+def test_a_model_on_one_thread_solves_a_large_batch_as_the_threaded_one_does():
+    """`threads` (a background planner's copy of the model keeps to one core) changes where rows are
+    solved, never what: row chunks are independent."""
+    q = C.sample(RIG, 96, np.random.default_rng(4))
+    threaded, single = Cosserat(RIG), Cosserat(RIG)
+    single.threads = 1
+    a, b = threaded.solve(q, n_points=None), single.solve(q, n_points=None)
+    np.testing.assert_array_equal(a.position, b.position)
+    np.testing.assert_array_equal(a.stability, b.stability)

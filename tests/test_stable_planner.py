@@ -198,6 +198,37 @@ def test_hybrid_follows_a_two_leg_plan_to_a_goal_no_straight_path_reaches():
     assert core.snaps.sum() == 0
 
 
+def test_a_plan_made_in_the_background_is_adopted_from_where_the_robot_has_got_to():
+    """The policy node's form (`plan_in_background`): the wound start's plan comes 10 steps after it was
+    asked for, the refinement moving the tubes meanwhile; the robot then follows it from where it is (not
+    back to where it was planned from), snap-free behind the guard, and finishes on the goal."""
+    hyb = HybridController(PolicyController.from_dir(COSSERAT_POLICY), background=True)
+    ctrl = GuardedController(hyb, 0.1)
+    core = protocols.make_core(ctrl, 1, 0, {"model": "cosserat"}, max_steps=120)
+    core.reset_envs(np.arange(1), start=WOUND_Q[None], goal=WOUND_GOAL[None])
+    steps, asked, planned_from, moved, first_leg = np.zeros(1, dtype=np.int64), None, None, None, None
+    for k in range(120):
+        if np.linalg.norm(core.goal - core.tip) < 1e-3:
+            break
+        adopting = False
+        if hyb._job is not None:
+            asked = k if asked is None else asked
+            planned_from = hyb._job[3][0].copy()
+            if k - asked >= 10:
+                hyb._job[0].result()  # done before the next call, which adopts it
+                moved, adopting = core.q[0].copy(), True
+        else:
+            asked = None
+        protocols.apply(ctrl, core, np.ones(1, dtype=bool), steps)
+        if adopting and first_leg is None and hyb._planned[0]:
+            first_leg = hyb._plan[0].copy()
+    assert moved is not None and np.max(np.abs(moved - planned_from) / STEP) > 0.5  # it had moved meanwhile
+    assert first_leg is not None, "no background plan was adopted"
+    assert np.max(np.abs(first_leg - planned_from) / STEP) > 0.5  # its first leg does not lead back
+    assert np.linalg.norm(core.goal - core.tip)[()] < 1e-3, np.linalg.norm(core.goal - core.tip)
+    assert core.snaps.sum() == 0
+
+
 # ctr-eval's Cosserat targets 464 and 398 (seed 0): every straight path and every route that turns and
 # translates at once fold; from 464 the tubes must be aligned where they are, then translated, and from
 # 398 (tube 1 wound 5 rad from tube 2) aligned the short way round; both ended 4-80 mm off before

@@ -9,6 +9,7 @@ the Jacobian law of [Thesis] eq. 3.12, which knows no joint limits; keys: ctr_si
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Callable
 from dataclasses import replace
@@ -514,15 +515,24 @@ class HybridController(Controller):
     stability guard it stalls. Such a plan is taken only if it ends at most half as far from the goal
     as the tip is; it hands over to the refinement at `handover` (the refinement's last steps land
     nearer the goal than a plan's), goes on along the plan if the refinement stalls short of its end,
-    and a refinement stuck farther than `handover` plans afresh."""
+    and a refinement stuck farther than `handover` plans afresh. With `background` (the policy node's
+    default) a Cosserat plan is made on a worker thread while the refinement goes on, and is taken up
+    from where the robot has got to when it is done."""
 
     name = "hybrid"
 
     def __init__(self, policy: PolicyController, switch: float = 2e-3, dls: DLSController | None = None,
                  stall_steps: int = 100, patience: int = 20, goal_jump: float = 2e-3, replan: bool = True,
                  press_steps: int = 3, margin: float = 0.1, candidates: int = 32, ensemble: int = 1,
-                 handover: float = 5e-3):
+                 handover: float = 5e-3, background: bool = False):
         self.policy = policy
+        # Cosserat plans on a worker thread (a node: a plan is 0.3-0.5 s, 30-50 ticks): the rows refined
+        # meanwhile, the plan adopted at the first call after it is done; off, each call plans at once
+        # (an evaluation's steps wait for their plans, as before)
+        self.background = background
+        # (future, rows, their goals as counted, their q when planned)
+        self._job: tuple[Any, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._worker = None
         # a Cosserat plan hands over to the refinement this far from the goal: its last step would otherwise
         # cross the 1 mm a targeting episode stops at anywhere (0.80 vs 0.41 mm mean final error)
         self.handover = handover
@@ -651,6 +661,10 @@ class HybridController(Controller):
         if getattr(model, "name", "") == "cosserat":
             if limits.robot.has_base or not active.all():
                 return  # the table holds the tubes' own configurations, every joint free
+            if self._job is not None:
+                if not self._job[0].done():
+                    return  # rows wait for the plan in flight (refined meanwhile)
+                self._adopt_job(state, limits)
             err = np.linalg.norm(state.error, axis=1)
             # a new goal, or a refinement stuck (the guard holds it at a fold of its branch, e.g. on a moving
             # goal) that has fallen behind: plan afresh, the stall counted anew
@@ -660,47 +674,28 @@ class HybridController(Controller):
                 return
             self._latched[rows] = False
             self.stall.restart(rows, err)
-            from ctr_sim.workspace import Workspace
-
-            from .stable_planner import plan_stable_goals
-
-            if self._table is None:
-                # the model's tubes (recalibrated ones: a table of their own, not cached; 200k solves, seconds)
-                self._table = Workspace.for_robot(model.robot, "cosserat", cache=model.robot is limits.robot)
-            if self._ensemble is None:
-                from ctr_sim.stability_guard import ensemble_params
-
-                self._ensemble = ensemble_params(model.robot, self.ensemble)
+            self.prepare(model, limits.robot)
             # from the branch the tubes are on (the refinement's model follows it), not a cold solve
             uz = getattr(getattr(self.dls, "branch", None), "twists", None)
             tw = uz[rows] if uz is not None and len(uz) == len(state.q) else None
-            plan = plan_stable_goals(model, limits.robot, state.q[rows], state.goal[rows], limits.step,
-                                     self._table, margin=self.margin, candidates=self.candidates,
-                                     ensemble=self._ensemble, twists=tw)
-            # a plan is worth its detour only if it ends much nearer the goal than the tip is now; where none
-            # does, or the best ends farther than `handover`, more candidates (a goal where the table is
-            # sparse: 32 ended 42.9 mm off, 128 4.6 mm; from wound tubes the route by way of the aligned
-            # ones 1.2 mm off against 23.7 mm straight) and the nearer plan
-            qg, ok = plan.via, plan.ok & (plan.error < 0.5 * err[rows])
-            for more in (4, 16):
-                redo = np.flatnonzero(~ok | (plan.error > self.handover))
-                if redo.size == 0:
-                    break
-                p2 = plan_stable_goals(model, limits.robot, state.q[rows[redo]], state.goal[rows[redo]],
-                                       limits.step, self._table, margin=self.margin,
-                                       candidates=more * self.candidates, ensemble=self._ensemble,
-                                       twists=None if tw is None else tw[redo])
-                take = p2.ok & (p2.error < 0.5 * err[rows[redo]]) & (~ok[redo] | (p2.error < plan.error[redo]))
-                for name in ("q_goal", "via", "error", "ok", "waypoints"):
-                    getattr(plan, name)[redo[take]] = getattr(p2, name)[take]
-                ok[redo[take]] = True
-            if self._queue is None:
-                self._queue = np.repeat(state.q[:, None], plan.waypoints.shape[1], axis=1)
-            self._queue[rows[ok]] = plan.waypoints[ok]
-            self._wp[rows[ok]] = -1
-            self._leg[rows] = ok
-            self._next_leg(rows[ok], state.q, limits.step)
-            qg = self._plan[rows]
+            args = (limits.robot, state.q[rows].copy(), state.goal[rows].copy(), limits.step, err[rows].copy(),
+                    None if tw is None else tw.copy(), self._table, self._ensemble)
+            if self.background:
+                if self._worker is None:
+                    from concurrent.futures import ThreadPoolExecutor
+
+                    self._worker = ThreadPoolExecutor(1, thread_name_prefix="hybrid-plan", initializer=_yielding)
+                # its own copy of the model (a single-row cold solve warm-starts from the model's last one),
+                # solving on one thread: the other cores are the control loop's and the plant's
+                background = copy.copy(model)
+                background.threads = 1
+                job = self._worker.submit(self._stable_plans, background, *args)
+                self._job = (job, rows, self.stall.goal[rows].copy(), args[1])
+                self._tried[rows] = True  # refined until the plan is adopted; not planned again meanwhile
+                return
+            waypoints, ok = self._stable_plans(model, *args)
+            self._adopt_waypoints(rows, waypoints, ok, state.q, limits.step)
+            return
         else:
             rows = np.flatnonzero(want & ~self._tried)
             if rows.size == 0:
@@ -713,6 +708,77 @@ class HybridController(Controller):
         self._planned[rows[ok]] = True
         self._resumed[rows] = False
         self._tried[rows] = True
+
+    def prepare(self, model: KinematicModel, robot: Robot) -> None:
+        """Load what Cosserat plans are drawn from and checked on (the workspace table of the model's tubes,
+        the ensemble) now, not in the first plan's tick (0.1-0.15 s from the disk cache)."""
+        from ctr_sim.workspace import Workspace
+
+        if self._table is None:
+            # the model's tubes (recalibrated ones: a table of their own, not cached; 200k solves, seconds)
+            self._table = Workspace.for_robot(model.robot, "cosserat", cache=model.robot is robot)
+        if self._ensemble is None:
+            from ctr_sim.stability_guard import ensemble_params
+
+            self._ensemble = ensemble_params(model.robot, self.ensemble)
+
+    def _stable_plans(self, model: KinematicModel, robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray,
+                      err: np.ndarray, tw: np.ndarray | None, table: Any,
+                      ensemble: dict[str, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+        """Snap-free plans (ctr_policy.stable_planner) of rows at q (M, n_joints) for their goals (M, 3), measured
+        errors err (M,) and branches tw (M, n) or None, from the workspace `table`, off the folds of the
+        `ensemble`: the waypoints (M, WAYPOINTS, n_joints) and which rows have a plan worth taking. Reads
+        nothing of the controller's state but its settings (a worker thread's job)."""
+        from .stable_planner import plan_stable_goals
+
+        plan = plan_stable_goals(model, robot, q, goal, step, table, margin=self.margin,
+                                 candidates=self.candidates, ensemble=ensemble, twists=tw)
+        # a plan is worth its detour only if it ends much nearer the goal than the tip is now; where none
+        # does, or the best ends farther than `handover`, more candidates (a goal where the table is
+        # sparse: 32 ended 42.9 mm off, 128 4.6 mm; from wound tubes the route by way of the aligned
+        # ones 1.2 mm off against 23.7 mm straight) and the nearer plan
+        ok = plan.ok & (plan.error < 0.5 * err)
+        for more in (4, 16):
+            redo = np.flatnonzero(~ok | (plan.error > self.handover))
+            if redo.size == 0:
+                break
+            p2 = plan_stable_goals(model, robot, q[redo], goal[redo], step, table, margin=self.margin,
+                                   candidates=more * self.candidates, ensemble=ensemble,
+                                   twists=None if tw is None else tw[redo])
+            take = p2.ok & (p2.error < 0.5 * err[redo]) & (~ok[redo] | (p2.error < plan.error[redo]))
+            for name in ("q_goal", "via", "error", "ok", "waypoints"):
+                getattr(plan, name)[redo[take]] = getattr(p2, name)[take]
+            ok[redo[take]] = True
+        return plan.waypoints, ok
+
+    def _adopt_waypoints(self, rows: np.ndarray, waypoints: np.ndarray, ok: np.ndarray, q: np.ndarray,
+                         step: np.ndarray) -> None:
+        """Rows with a plan (ok) move along its waypoints from where they are; the others are refined."""
+        if self._queue is None:
+            self._queue = np.repeat(q[:, None], waypoints.shape[1], axis=1)
+        self._queue[rows[ok]] = waypoints[ok]
+        self._wp[rows[ok]] = -1
+        self._leg[rows] = ok
+        self._next_leg(rows[ok], q, step)
+        self._planned[rows[ok]] = True
+        self._resumed[rows] = False
+        self._tried[rows] = True
+
+    def _adopt_job(self, state: ControlState, limits: ControlLimits) -> None:
+        """The finished background plan, for the rows still on the goal it was made for (a row whose goal
+        jumped since is planned afresh); the robot has moved meanwhile: each row starts at the first of
+        its waypoints it is not at, and the guard checks every step of the way."""
+        future, rows, goals, q_then = self._job
+        self._job = None
+        waypoints, ok = future.result()  # a planner error surfaces here, as it would in the call itself
+        if self.stall.goal is None or len(self.stall.goal) != len(state.q) or rows.max() >= len(state.q):
+            return  # another batch since
+        same = np.all(self.stall.goal[rows] == goals, axis=1) & self._tried[rows]
+        # a plan's leading copies of where the row was are where it is now: it does not go back first
+        waypoints = waypoints.copy()
+        back = np.all(waypoints == q_then[:, None], axis=2)
+        waypoints[back] = np.broadcast_to(state.q[rows][:, None], waypoints.shape)[back]
+        self._adopt_waypoints(rows[same], waypoints[same], ok[same], state.q, limits.step)
 
     def _next_leg(self, rows: np.ndarray, q: np.ndarray, step: np.ndarray) -> None:
         """Rows at a waypoint of their plan (or starting it) move to the next one not where they are."""
@@ -728,6 +794,7 @@ class HybridController(Controller):
     def reset(self) -> None:
         self.dls.reset()
         self.stall.reset()
+        self._job = None  # a plan in flight is for rows that are gone
         self._plan = None
         self._q_last = None
         self._press = np.zeros(0, dtype=np.int64)
@@ -738,6 +805,19 @@ class HybridController(Controller):
         (`table`, or one built when next needed)."""
         self._planned[:] = self._tried[:] = self._resumed[:] = self._leg[:] = False
         self._table, self._ensemble = table, None
+        self._job = None  # planned on the old tubes
+
+
+def _yielding() -> None:
+    """Lower the calling thread's CPU priority (Linux: nice +10 per thread), so that a background plan
+    takes the cycles the control loop and the plant leave; where that is not allowed it runs as it is."""
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+    except (AttributeError, OSError):
+        pass
 
 
 class GuardedController(Controller):

@@ -87,11 +87,18 @@ class PolicyNode(Node):
             self, "stability_ensemble", 1, minimum=1, maximum=64,
             description="plants the guard (and a hybrid's Cosserat plan) check every move on: the nominal one and "
                         "the others with tubes +-20 %; > 1 is robust to parameter error, and more cautious")
+        p["plan_in_background"] = declare(
+            self, "plan_in_background", True,
+            description="a hybrid's Cosserat plans (0.3-0.5 s) on a worker thread, the refinement going on "
+                        "meanwhile; false: the tick waits for its plan, and no commands go out")
         try:
             controller = make_tracker_controller(p["policy"], p["mode"], robot.name, p["model"])
             if isinstance(controller, HybridController):
                 controller.ensemble = int(p["stability_ensemble"])
+                controller.background = bool(p["plan_in_background"])
             self.tracker = Tracker(controller, p["mode"], robot=robot, model=p["model"], period=1.0 / float(p["rate"]))
+            if isinstance(controller, HybridController) and getattr(self.tracker.model, "name", "") == "cosserat":
+                controller.prepare(self.tracker.model, self.tracker.limits.robot)
         except (PolicyLoadError, OSError, ValueError, KeyError, TypeError) as exc:
             raise ParameterError("policy", p["policy"], f"cannot load it: {exc}") from None
         self.robot = self.tracker.robot

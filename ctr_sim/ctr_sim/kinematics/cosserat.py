@@ -771,6 +771,7 @@ class Cosserat(KinematicModel):
         self.max_iter = int(max_iter)
         self.warm_start = bool(warm_start)
         self.warm_radius = float(warm_radius)
+        self.threads: int | None = None  # solver threads of a large batch; None: one per core, at most 8
         self._L = robot.lengths.astype(np.float64)
         self._Lc = robot.curved_lengths.astype(np.float64)
         self._kappa = robot.precurvatures.astype(np.float64)
@@ -821,7 +822,7 @@ class Cosserat(KinematicModel):
                 solve_serial_rows(qf[c], self._L, *(a[c] for a in rows), *tail, g[c], use_guess,
                                   v[c], pos[c], rot[c], psi_tip[c], uz_tip[c], info[c])
 
-        workers = _WORKERS
+        workers = _WORKERS if self.threads is None else self.threads
         if m >= _PARALLEL_FROM and workers > 1:
             # rows are independent: contiguous chunks in threads (the kernel releases the GIL) give
             # exactly what one serial call gives
