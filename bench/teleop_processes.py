@@ -16,6 +16,7 @@ tubes' snaps (the sim node's `/diagnostics`).
 
 Run: [CTR_EXECUTOR=events] .venv/bin/python bench/teleop_processes.py [--model cosserat|constant_curvature]
 [--paths circle,line] [--speed 0.005] [--runs 1] [--policy-param NAME:=VALUE ...]
+[--sim-param NAME:=VALUE ...]
 """
 
 from __future__ import annotations
@@ -165,7 +166,7 @@ def stop(proc: subprocess.Popen) -> None:
 
 
 def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Path,
-             policy_params: dict[str, str] | None = None) -> dict:
+             policy_params: dict[str, str] | None = None, sim_params: dict[str, str] | None = None) -> dict:
     import rclpy
 
     from ctr_description import load_robot
@@ -185,7 +186,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
 
     out: dict = {}
     try:
-        start("sim_node", node_command("sim_node", "ctr_sim", "sim.yaml", robot=robot, model=model))
+        start("sim_node", node_command("sim_node", "ctr_sim", "sim.yaml", robot=robot, model=model,
+                                       **(sim_params or {})))
         start("policy_node", node_command("policy_node", "ctr_policy", "policy.yaml", robot=robot, model=model,
                                           **(policy_params or {})))
         t0 = time.monotonic()
@@ -257,13 +259,20 @@ def main() -> int:
     ap.add_argument("--logs", type=Path, default=Path("runs/bench_teleop_processes"))
     ap.add_argument("--policy-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="a policy_node parameter over policy.yaml's (repeatable), e.g. plan_in_background:=false")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a sim_node parameter over sim.yaml's (repeatable), e.g. perturb:=0.2 (a plant that differs)")
     args = ap.parse_args()
-    policy_params = {}
-    for item in args.policy_param:
-        name, sep, value = item.partition(":=")
-        if not sep or not name:
-            ap.error(f"--policy-param wants NAME:=VALUE, got {item!r}")
-        policy_params[name] = value
+
+    def overrides(items: list[str], flag: str) -> dict[str, str]:
+        out = {}
+        for item in items:
+            name, sep, value = item.partition(":=")
+            if not sep or not name:
+                ap.error(f"{flag} wants NAME:=VALUE, got {item!r}")
+            out[name] = value
+        return out
+
+    policy_params, sim_params = overrides(args.policy_param, "--policy-param"), overrides(args.sim_param, "--sim-param")
     from ctr_description.node_runtime import require_loopback, use_loopback
 
     use_loopback()  # DDS on this host only, unless the environment says otherwise
@@ -271,9 +280,10 @@ def main() -> int:
     paths = args.paths.split(",")
     print(f"bench/teleop_processes.py: sim_node, policy_node, path_node as processes; robot {args.robot}, model "
           f"{args.model}, {args.speed * 1e3:g} mm/s, {args.runs} run(s)"
-          + "".join(f"; policy_node {k}:={v}" for k, v in policy_params.items()), flush=True)
+          + "".join(f"; policy_node {k}:={v}" for k, v in policy_params.items())
+          + "".join(f"; sim_node {k}:={v}" for k, v in sim_params.items()), flush=True)
     for i in range(args.runs):
-        r = run_once(args.model, paths, args.speed, args.robot, args.logs / f"run{i}", policy_params)
+        r = run_once(args.model, paths, args.speed, args.robot, args.logs / f"run{i}", policy_params, sim_params)
         cols = "; ".join(f"{p} {r[p]['mean_error_mm']:.3f} / {r[p]['max_error_mm']:.2f} mm, "
                          f"{r[p]['control_rate_hz']:.0f} Hz" for p in paths)
         ok = (all(r[p]["mean_error_mm"] <= 0.5 for p in paths) and r["latency_p99_ms"] <= 20.0 and r["snaps"] == 0)
