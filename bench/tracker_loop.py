@@ -181,7 +181,6 @@ def main() -> int:
                 Parameter("start_delay", value=0.5)])
             send(path_node.path.at(0.0))
             spin(args.settle)  # reach the start
-            path_node.t0 = path_node.get_clock().now()  # the path starts (after its delay) now, not at creation
             ex.add_node(path_node)
             true_err, tracked_err, last = [], [], None
             end = time.monotonic() + 0.5 + path_node.path.duration + 30.0
