@@ -169,3 +169,42 @@ def test_her_policy_folder_loads_for_evaluation(tmp_path):
     ctrl = PolicyController.from_dir(tmp_path / "her")
     m = targeting(ctrl, n_targets=5, seed=0, max_steps=3)["metrics"]
     assert m["n"] == 5 and np.isfinite(m["mean_error_mm"])
+
+
+def test_init_from_seeds_a_policy_that_observes_more_features(tmp_path):
+    """A policy without branch features seeds one with them: the new inputs start with zero weights, so
+    the seeded policy acts as its source did; a different network is refused."""
+    from ctr_policy.algorithms import algorithm
+    from ctr_policy.train import build_model, init_from_policy, main, make_training_env
+
+    tiny = ["n_envs=2", "algo_kwargs.n_steps=64", "algo_kwargs.batch_size=64", "eval.freq=100000",
+            "eval.n_targets=2", "eval.max_steps=3", "checkpoint_freq=100000"]
+    src = tmp_path / "src"
+    assert main(["ppo", "total_timesteps=128", *tiny, "--output", str(src)]) == 0
+    cfg = apply_overrides(load_config("ppo"), [*tiny, "env.model=cosserat", "env.branch_features=true"])
+    venv = make_training_env(cfg)
+    model = build_model(cfg, venv, tmp_path / "new")
+    init_from_policy(model, venv, src)
+    raw = venv.venv.reset()
+    obs = venv.normalize_obs(raw)
+    old = algorithm("ppo").load(str(src / "model.zip"), device="cpu")
+    a_new, _ = model.predict(obs, deterministic=True)
+    a_old, _ = old.predict(obs[:, :-4], deterministic=True)
+    np.testing.assert_allclose(a_new, a_old, atol=1e-6)
+    assert np.any(obs[:, -4:] != 0)  # the features are there, and do not move the seeded policy yet
+    # deployed, the policy computes them on its own model, following the branch; only on the Cosserat one
+    from ctr_policy.controllers import PolicyController
+    from ctr_policy.fast_inference import FastPolicy
+    from ctr_sim.kinematics import make_model
+
+    ctrl = PolicyController.from_model(model, venv, cfg)
+    m = targeting(ctrl, n_targets=3, seed=0, max_steps=3, env={"model": "cosserat"})["metrics"]
+    assert m["n"] == 3 and np.isfinite(m["mean_error_mm"])
+    core = venv.venv.core
+    assert FastPolicy.build(ctrl, ControlLimits(core.robot, core.step_limits)) is None
+    with pytest.raises(ValueError, match="branch of a Cosserat equilibrium"):
+        ctrl.branch(make_model("constant_curvature", core.robot), core.q)
+    wide = apply_overrides(load_config("ppo"), [*tiny, "policy_kwargs.net_arch.pi=[64,64]"])
+    venv2 = make_training_env(wide)
+    with pytest.raises(ValueError, match="another observation or network"):
+        init_from_policy(build_model(wide, venv2, tmp_path / "w"), venv2, src)

@@ -155,3 +155,66 @@ def test_guarded_environment_never_snaps_and_stops_at_the_fold():
         v = sol.uz0
         guarded += info["guarded"][0]
     assert guarded > 0 and math.degrees(core.q[0, 4]) < 190
+
+
+def test_branch_features_show_the_fold_and_the_model_follows_the_plants_branch():
+    from ctr_policy.tip_estimator import BranchTip
+    from ctr_sim.envs.observation import branch_features, n_branch_features
+
+    core = ReachCore(1, model="cosserat", action_units="joint", branch_features=True, seed=0)
+    core.reset_envs([0], start=SNAP_Q[None])
+    follower, model = BranchTip(), Cosserat(RIG)
+    nbf = n_branch_features(RIG.n_tubes)
+    stability = []
+    for _ in range(34):  # tube 2 towards its fold near 184°, not across it
+        _, _, _, info = core.step(np.r_[0, 0, 0, 0, STEP, 0][None])
+        assert not info["snapped"][0]
+        obs = core.observation()
+        np.testing.assert_allclose(obs[0, -nbf:], branch_features(core.stability, core.uz0)[0], rtol=1e-6)
+        follower(model, core.q)  # what a deployed policy computes from the measured joints
+        np.testing.assert_allclose(follower.twists, core.uz0, atol=1e-6)
+        np.testing.assert_allclose(follower.stability, core.stability, rtol=1e-5, atol=1e-6)
+        stability.append(obs[0, -nbf])
+    assert stability[-1] < 0.5 * stability[0]  # the measure falls as the tubes wind towards the fold
+    with pytest.raises(ValueError, match="branch features"):
+        core.observer.flat(core.q_meas, core.tip_meas, core.goal, 1e-3)
+    with pytest.raises(ValueError, match="branch_features need model='cosserat'"):
+        ReachCore(1, model="constant_curvature", branch_features=True)
+
+
+def test_the_refinement_moves_away_from_a_fold_in_its_null_space():
+    """Near a fold (tube 2 turned to 170°, the stability measure low) a step on a goal at the tip itself
+    moves the joints up the measure's gradient, the tip staying where it is to first order; off, or far
+    from a fold, nothing moves."""
+    from ctr_policy.control_state import ControlLimits, ControlState
+    from ctr_policy.controllers import FeedbackDLSController
+
+    model = Cosserat(RIG, warm_start=False)
+    limits = ControlLimits(RIG, np.r_[np.full(3, 1e-3), np.full(3, math.radians(5.0))])
+    q = SNAP_Q[None].copy()
+    uz = model.solve(q, n_points=None).uz0
+    for _ in range(34):  # follow the branch to 170°
+        q[0, 4] += STEP
+        uz = model.solve(q, initial_guess=uz, n_points=None).uz0
+    sol = model.solve(q, initial_guess=uz, n_points=None)
+    assert sol.followed[0] and sol.stability[0] < 2.0
+    far = SNAP_Q[None].copy()
+    assert model.solve(far, n_points=None).stability[0] > 3.0
+    for q0, low in ((q, True), (far, False)):
+        for raise_at in (3.0, 0.0):
+            ctrl = FeedbackDLSController(inner_iterations=4, raise_stability=raise_at)
+            ctrl.track(model, q0)  # the branch the tubes are on (a cold solve would pick another at 170°)
+            if low:
+                ctrl.branch._uz0 = sol.uz0.copy()
+            tip = ctrl.track(model, q0)
+            dq = ctrl.delta(ControlState(q0, tip, tip), model, limits)
+            assert np.all(np.abs(dq) <= limits.step + 1e-12)
+            if not (low and raise_at):
+                assert np.max(np.abs(dq)) < 1e-9
+                continue
+            after = model.solve(q0 + dq, initial_guess=ctrl.branch.twists, n_points=None)
+            assert after.followed[0] and after.stability[0] > sol.stability[0] + 0.05
+            assert np.linalg.norm(after.position[0] - tip[0]) < 2e-4  # the tip stays (to first order)
+            assert np.max(np.abs(dq / limits.step)) > 0.1
+    with pytest.raises(ValueError, match="raise_stability"):
+        FeedbackDLSController(raise_stability=-1.0)

@@ -22,13 +22,14 @@ import yaml
 from ctr_description import Robot, load_robot
 from ctr_sim.envs.actions import ActionScaling
 from ctr_sim.envs.core import ReachConfig
-from ctr_sim.envs.observation import ObservationSpec, Observer
+from ctr_sim.envs.observation import ObservationSpec, Observer, branch_features
 from ctr_sim.kinematics import KinematicModel
 
 from .control_state import ControlLimits, ControlState
 from .jacobian_estimator import EstimatorSettings, JacobianEstimator
 from .normalisation import ObsNormalisation
 from .stall_counter import StallCounter
+from .tip_estimator import BranchTip
 
 POLICY_DIR = Path(__file__).parent / "policies"
 SHIPPED_POLICY = POLICY_DIR / "rig_3tube_ppo"
@@ -239,8 +240,16 @@ class FeedbackDLSController(DLSController):
 
     def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
                  settings: EstimatorSettings | None = None, active_joints: str = "all", chord: bool = True,
-                 fresh_after: int = 3):
+                 fresh_after: int = 3, raise_stability: float = 3.0, null_step: float = 0.5):
         super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
+        # Cosserat: where the branch's stability measure is under raise_stability, the step also moves in the
+        # null space of the tip's Jacobian up the measure's gradient (up to null_step of a step limit, more the
+        # nearer the fold), so tracking a path drifts away from a fold instead of into it (0: off)
+        if not (raise_stability >= 0.0 and 0.0 <= null_step <= 1.0):
+            raise ValueError(f"raise_stability must be >= 0 and null_step in [0, 1], got {raise_stability!r}, "
+                             f"{null_step!r}")
+        self.raise_stability = float(raise_stability)
+        self.null_step = float(null_step)
         self.estimator = JacobianEstimator(settings)
         # a row whose measured error has not improved for this many calls solves a Jacobian at every inner
         # iterate (Newton, not the chord): where J is ill-conditioned the chord's iterates can cycle
@@ -281,7 +290,7 @@ class FeedbackDLSController(DLSController):
 
         total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
         if self.inner_iterations == 1:
-            return self._fit(total / S) * S
+            return self._away_from_folds(model, limits, state.q, uz, J, self._fit(total / S) * S)
         fresh = self._stalled(state) if self.chord else np.ones(len(total), dtype=bool)
         # each row takes the iterate whose step (as sent: fitted to the limits) its model predicts nearest
         # the goal, not the last: where J is ill-conditioned the iterates can overshoot, or aim at a solution
@@ -302,7 +311,40 @@ class FeedbackDLSController(DLSController):
             if fresh.any():
                 Jq[fresh] = self.jacobian(model, limits, q[fresh], None if uz is None else uz[fresh]) + D[fresh]
             total = (q - state.q) + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
-        return self._fit(best / S) * S
+        return self._away_from_folds(model, limits, state.q, uz, J, self._fit(best / S) * S)
+
+    def _away_from_folds(self, model: KinematicModel, limits: ControlLimits, q: np.ndarray, uz: np.ndarray | None,
+                         J: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """step (N, n_joints) plus, for rows whose branch's stability measure is under raise_stability, a
+        move in the null space of J (N, 3, n_joints) up the measure's gradient: to first order the tip does
+        not move. Its size grows from 0 at raise_stability to null_step (of the step limits) at the fold,
+        within what the task step leaves of the limits. The gradient: forward differences on the branch."""
+        stability = self.branch.stability
+        if not self.raise_stability or uz is None or stability is None:
+            return step
+        rows = np.flatnonzero(stability < self.raise_stability)
+        if rows.size == 0:
+            return step
+        S = limits.step
+        m, nj = rows.size, q.shape[1]
+        h = 1e-2  # of a step limit: 10 µm, 0.05°
+        probe = np.repeat(q[rows], nj, axis=0).reshape(m, nj, nj)
+        probe[:, np.arange(nj), np.arange(nj)] += h * S
+        sol = model.solve(probe.reshape(m * nj, nj), initial_guess=np.repeat(uz[rows], nj, axis=0), n_points=None)
+        g = (sol.stability.reshape(m, nj) - stability[rows, None]) / h  # per step limit of each joint
+        if self.active_joints != "all":  # held joints stay held
+            g = g * ReachConfig(active_joints=self.active_joints).active_mask(limits.robot)[None, :]
+        fine = (sol.converged & sol.followed).reshape(m, nj).all(axis=1)
+        Js = J[rows] * S[None, None, :]
+        z = g - np.einsum("ijk,ik->ij", np.linalg.pinv(Js) @ Js, g)  # (I - J+ J) g
+        size = np.max(np.abs(z), axis=1)
+        task = np.max(np.abs(step[rows] / S), axis=1)
+        want = self.null_step * np.clip(1.0 - stability[rows] / self.raise_stability, 0.0, 1.0)
+        amount = np.minimum(want, np.maximum(1.0 - task, 0.0))
+        ok = fine & (size > 1e-12)
+        out = step.copy()
+        out[rows[ok]] += (amount[ok] / size[ok])[:, None] * z[ok] * S
+        return out
 
     def _stalled(self, state: ControlState) -> np.ndarray:
         """Rows whose measured error has not improved for `fresh_after` calls on a goal that stood still (a
@@ -385,6 +427,7 @@ class PolicyController(Controller):
         self.active_joints = str(env_config.get("active_joints", "all"))  # which joints its actions move
         self.actor = NumpyActor.from_model(model)
         self._observers: dict[str, Observer] = {}
+        self._branch = BranchTip()  # branch features: the equilibrium on the model, followed per row
 
     @property
     def tolerance(self) -> float:
@@ -455,8 +498,24 @@ class PolicyController(Controller):
             self._observers[robot.digest] = Observer(self.spec, robot)
         return self._observers[robot.digest]
 
+    def reset(self) -> None:
+        """A new plant: the branch features start from a cold solve."""
+        self._branch.reset()
+
+    def branch(self, model: KinematicModel, q: np.ndarray) -> np.ndarray | None:
+        """The branch features of joints q (N, n_joints) on `model` where the spec has them (the model
+        must be the Cosserat one; its branch is followed from call to call), else None."""
+        if not self.spec.branch_features:
+            return None
+        self._branch(model, q)
+        if self._branch.twists is None:
+            raise ValueError(f"policy observes the branch of a Cosserat equilibrium (branch_features); "
+                             f"its model here is {type(model).__name__}")
+        return branch_features(self._branch.stability, self._branch.twists)
+
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
-        obs = self.normalise(self.observer(limits.robot)(state.q, state.tip, state.goal, self.tolerance))
+        obs = self.normalise(self.observer(limits.robot)(state.q, state.tip, state.goal, self.tolerance,
+                                                         self.branch(model, state.q)))
         if self.actor is not None:
             a = self.actor(obs)
         else:

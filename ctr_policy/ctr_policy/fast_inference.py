@@ -5,7 +5,8 @@ The general path (PolicyController.delta) spends ~0.1-0.3 ms per state in numpy 
 single numba function. The observation and the action scaling are the environment's own kernels
 (ctr_sim.envs.observation.observe_row, ctr_sim.envs.actions.scale_row), so the two paths cannot
 drift apart. It is chosen by the policy's ObservationSpec: any flat observation with normalisation
-and an MLP actor; `FastPolicy.build` returns None otherwise and callers keep the general path.
+and an MLP actor, without branch features (a Cosserat solve per state); `FastPolicy.build` returns
+None otherwise and callers keep the general path.
 tests/test_policy_shipped.py checks that both paths give the same joint increments.
 """
 
@@ -92,6 +93,7 @@ class FastPolicy:
     def build(cls, ctrl, limits: ControlLimits) -> FastPolicy | None:
         """A FastPolicy when ctrl's observation spec (flat, normalised) and network are ones it reproduces."""
         ok = (isinstance(ctrl, PolicyController) and ctrl.actor is not None and not ctrl.spec.goal_conditioned
+              and not ctrl.spec.branch_features  # those need a Cosserat solve per tick: the general path
               and ctrl.norm is not None and ctrl.norm.norm_obs and ctrl.norm.flat_stats() is not None
               and all(a in _ACT_CODES for _, _, a in ctrl.actor.layers))
         return cls(ctrl, limits) if ok else None

@@ -125,17 +125,17 @@ class BranchTip:
         """Tips (N, 3) of q (N, 2n) on `model`, each on the branch its row followed."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if not isinstance(model, Cosserat) or q.shape[1] != 2 * model.n_tubes:
-            self._uz0 = None
+            self._uz0 = self._stability = None
             return model.tip_position(q)  # no equilibria to choose between (or a base the model composes)
         near = np.zeros(len(q), dtype=bool)
         if self._q is not None and self._model is model and self._q.shape == q.shape:
             near = np.max(np.abs(q - self._q), axis=1) <= self.radius
-        tip, uz0 = np.empty((len(q), 3)), np.empty((len(q), model.n_tubes))
+        tip, uz0, stab = np.empty((len(q), 3)), np.empty((len(q), model.n_tubes)), np.empty(len(q))
         for rows, guess in ((near, self._uz0), (~near, None)):
             if rows.any():
                 sol = model.solve(q[rows], initial_guess=None if guess is None else guess[rows], n_points=None)
-                tip[rows], uz0[rows] = sol.position, sol.uz0
-        self._q, self._uz0, self._model = q.copy(), uz0, model
+                tip[rows], uz0[rows], stab[rows] = sol.position, sol.uz0, sol.stability
+        self._q, self._uz0, self._stability, self._model = q.copy(), uz0, stab, model
         return tip
 
     @property
@@ -144,10 +144,16 @@ class BranchTip:
         a call, after reset(), or on a model without equilibria."""
         return self._uz0
 
+    @property
+    def stability(self) -> np.ndarray | None:
+        """Each row's stability measure at the last call (N,), None where twists is None."""
+        return self._stability
+
     def reset(self) -> None:
         """Forget the branches: the next call solves cold."""
         self._q: np.ndarray | None = None
         self._uz0: np.ndarray | None = None
+        self._stability: np.ndarray | None = None
         self._model = None
 
 

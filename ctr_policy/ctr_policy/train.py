@@ -100,6 +100,8 @@ def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, An
                    "tolerance_mm": venv.venv.core.current_tolerance() * 1e3 if hasattr(venv, "venv") else None,
                    **{k: m[k] for k in ("success_rate", "mean_error_mm", "median_error_mm", "p95_error_mm",
                                         "mean_episode_length")}}
+            if m.get("snaps") or env_kwargs(cfg).get("model") == "cosserat":
+                row.update(snaps=m["snaps"], snapped_share=m["snapped_share"])  # the tubes' elastic jumps
             self.history.append(row)
             for k in ("success_rate", "mean_error_mm", "mean_episode_length"):
                 self.logger.record(f"eval/{k}", row[k])
@@ -107,7 +109,7 @@ def _make_callbacks(cfg: dict[str, Any], out: Path, venv, eval_cfg: dict[str, An
             (out / "metrics.json").write_text(json.dumps({"evaluations": self.history}, indent=2))
             print(f"[eval] t={row['timesteps']:>9d} wall={row['wall_s']:7.1f}s success={row['success_rate']:.3f} "
                   f"mean={row['mean_error_mm']:.3f} mm len={row['mean_episode_length']:.1f} "
-                  f"tol={row['tolerance_mm']} mm", flush=True)
+                  f"tol={row['tolerance_mm']} mm" + (f" snaps={row['snaps']}" if "snaps" in row else ""), flush=True)
             return row
 
     class TrainInfoCallback(BaseCallback):
@@ -287,20 +289,63 @@ def policy_folder(ref: str | Path) -> Path:
     return p
 
 
+def _appended_inputs(saved: dict, own: dict) -> int | None:
+    """How many observation features `own` (a policy's state dict) has beyond `saved` (appended, as
+    observation.branch_features are): 0 for the same network, None where they differ otherwise."""
+    if saved.keys() != own.keys():
+        return None
+    extra = 0
+    for k, v in own.items():
+        w = saved[k]
+        if w.shape == v.shape:
+            continue
+        if w.ndim != 2 or w.shape[0] != v.shape[0] or w.shape[1] > v.shape[1]:
+            return None
+        if extra not in (0, v.shape[1] - w.shape[1]):
+            return None
+        extra = v.shape[1] - w.shape[1]
+    return extra
+
+
+def _pad_inputs(saved: dict, own: dict) -> dict:
+    """The saved weights with zero columns for the inputs `own` appends (they start without effect)."""
+    import torch
+
+    out = {}
+    for k, v in own.items():
+        w = saved[k].to(v.dtype)
+        if w.shape != v.shape:
+            w = torch.cat([w, torch.zeros(v.shape[0], v.shape[1] - w.shape[1], dtype=v.dtype)], dim=1)
+        out[k] = w
+    return out
+
+
 def init_from_policy(model, venv, folder: Path, stats_weight: float = 1e5) -> None:
     """Start training from a trained policy's weights and observation statistics (fine-tuning, e.g.
     the constant-curvature policy on the Cosserat model). The statistics count as `stats_weight`
-    samples, so they adapt to the new environment without being thrown away."""
+    samples, so they adapt to the new environment without being thrown away. Features this config's
+    observation appends (branch_features) start with zero weights and statistics 0 / 1."""
+    from stable_baselines3.common.save_util import load_from_zip_file
     from stable_baselines3.common.vec_env import VecNormalize
 
-    model.set_parameters(str(folder / "model.zip"), exact_match=True, device="cpu")
+    _, params, _ = load_from_zip_file(str(folder / "model.zip"), device="cpu")
+    own = model.policy.state_dict()
+    extra = _appended_inputs(params["policy"], own)
+    if extra is None:
+        raise ValueError(f"init_from: {folder} was trained on another observation or network than this "
+                         f"config's")
+    model.policy.load_state_dict(_pad_inputs(params["policy"], own))
     norm_file = folder / "normalization.json"
     if isinstance(venv, VecNormalize) and venv.norm_obs and norm_file.is_file():
         stats = ObsNormalisation.from_json(json.loads(norm_file.read_text())).flat_stats()
-        if stats is None or stats[0].shape != venv.obs_rms.mean.shape:
+        size = venv.obs_rms.mean.shape[0]
+        if stats is None or stats[0].shape != (size - extra,):
             raise ValueError(f"init_from: {folder} was trained on another observation than this config's")
-        venv.obs_rms.mean[:], venv.obs_rms.var[:] = stats
+        venv.obs_rms.mean[:], venv.obs_rms.var[:] = 0.0, 1.0
+        venv.obs_rms.mean[:size - extra], venv.obs_rms.var[:size - extra] = stats
         venv.obs_rms.count = stats_weight
+    if extra:
+        print(f"init_from: {extra} observation features this config adds start with zero weights", flush=True)
     print(f"initialised from {folder}", flush=True)
 
 

@@ -21,7 +21,7 @@ from ctr_sim.stability_guard import SNAP_JUMP
 
 from . import rewards
 from .actions import ACTION_SCALINGS, ActionScaling
-from .observation import GOAL_FEATURES, JOINT_REPRESENTATIONS, ObservationSpec, Observer
+from .observation import GOAL_FEATURES, JOINT_REPRESENTATIONS, ObservationSpec, Observer, branch_features
 from .tolerance import ToleranceSchedule
 
 RESET_MODES = ("last_pose", "resample")
@@ -81,6 +81,9 @@ class ReachConfig:
     # stability_margin (unless it raises the measure) is halved up to 4 times, else the tubes hold;
     # a policy trained so learns to go around folds, as it must on the rig
     guard_steps: bool = False
+    # Cosserat: the policy also observes the equilibrium it is on, its stability measure and base
+    # twists (observation.branch_features): joints and tip alone do not tell the branch or the fold
+    branch_features: bool = False
     # evaluation of controllers that compute joint increments: "joint" takes actions as Δq (m, rad)
     # as given; project_actions=False leaves commands off the constraints (the [Thesis]'s Jacobian law)
     action_units: str = "normalised"
@@ -91,7 +94,8 @@ class ReachConfig:
     def observation_spec(self) -> ObservationSpec:
         """The flat observation these options define."""
         return ObservationSpec(self.joint_representation, self.goal_features, self.error_scale,
-                               roll_limit_feature=self.roll_limit_feature)
+                               roll_limit_feature=self.roll_limit_feature,
+                               branch_features=self.branch_features)
 
     def step_limits(self, n_tubes: int, n_base_joints: int = 0) -> np.ndarray:
         """Per-step limits |Δq| (n_base + 2n,): with a base max_base_tilt for ψ, φ, max_base_roll for θ
@@ -147,8 +151,11 @@ class ReachConfig:
             raise ValueError(f"roll_limit_feature must be true or false, got {self.roll_limit_feature!r}")
         if not (self.stability_margin >= 0 and self.snap_jump > 0 and self.snap_penalty >= 0):
             raise ValueError("stability_margin and snap_penalty must be >= 0, snap_jump > 0")
-        if (self.snap_penalty or self.guard_steps) and self.model != "cosserat":
-            raise ValueError("snap_penalty and guard_steps need model='cosserat' (the only model whose tubes snap)")
+        if (self.snap_penalty or self.guard_steps or self.branch_features) and self.model != "cosserat":
+            raise ValueError("snap_penalty, guard_steps and branch_features need model='cosserat' (the only "
+                             "model whose tubes snap)")
+        if not isinstance(self.branch_features, bool):
+            raise ValueError(f"branch_features must be true or false, got {self.branch_features!r}")
 
 
 class ReachCore:
@@ -434,7 +441,8 @@ class ReachCore:
     # ----------------------------------------------------------------- observations
     def observation(self) -> np.ndarray:
         """Flat observation (N, d) of the measurements: joint, error and tolerance features (float32)."""
-        return self.observer.flat(self.q_meas, self.tip_meas, self.goal, self.current_tolerance())
+        branch = branch_features(self.stability, self.uz0) if self.cfg.branch_features else None
+        return self.observer.flat(self.q_meas, self.tip_meas, self.goal, self.current_tolerance(), branch)
 
     @property
     def observation_size(self) -> int:

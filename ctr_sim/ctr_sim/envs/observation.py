@@ -12,6 +12,14 @@ roll), shows where a bounded roll stops: (cos θ, sin θ) are the same at -π an
 without it cannot tell which way round it may turn. The tubes' features follow as without a base
 (the kernels see q[..., 4:]); the compiled one-state path (fast_inference) prepends the same base
 features.
+
+With `branch_features` (Cosserat model only) n_branch_features(n) = 1 + n features of the elastic
+equilibrium the tubes are on follow the tolerance: asinh of its stability measure (Gilbert, Hendrick
+and Webster, "Elastic stability of concentric tube robots: a stability measure and design test",
+IEEE T-RO 32(1), 2016, doi:10.1109/TRO.2015.2500422; small near a fold, where the tubes snap) and
+each tube's base twist u_z(0) over TWIST_SCALE, which names the branch: joints and tip alone do not
+(one q has several equilibria on the rig). The plant gives them in training; a deployed policy gets
+them from its model following the branch (ctr_policy.tip_estimator.BranchTip).
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from ctr_description.constraints import base_bounds, translation_bounds
 JOINT_REPRESENTATIONS = ("proprioceptive", "egocentric")
 GOAL_FEATURES = ("norm", "vector")
 N_BASE_FEATURES = 5  # lin(ψ), lin(φ), cos θ, sin θ, lin(r); + lin(θ) with roll_limit_feature
+TWIST_SCALE = 10.0  # 1/m: base twists of the rig's tubes reach about 13 1/m
 
 
 @dataclass(frozen=True)
@@ -40,6 +49,7 @@ class ObservationSpec:
     error_scale: float = 0.05  # m; error features are divided by this
     goal_conditioned: bool = False  # Dict observation (observation, achieved_goal, desired_goal) for HER
     roll_limit_feature: bool = False  # a robot on an RCM base also observes its roll linearly over its limits
+    branch_features: bool = False  # the equilibrium's stability and twists last (Cosserat; see the module)
 
     def __post_init__(self) -> None:
         if self.joint_representation not in JOINT_REPRESENTATIONS:
@@ -54,7 +64,8 @@ class ObservationSpec:
         return cls(env.get("joint_representation", cls.joint_representation),
                    env.get("goal_features", cls.goal_features),
                    float(env.get("error_scale", cls.error_scale)), goal_conditioned,
-                   bool(env.get("roll_limit_feature", cls.roll_limit_feature)))
+                   bool(env.get("roll_limit_feature", cls.roll_limit_feature)),
+                   bool(env.get("branch_features", cls.branch_features)))
 
     def n_base_features(self, n_base_joints: int) -> int:
         """Base features before the tubes' (0 without a base)."""
@@ -70,7 +81,8 @@ class ObservationSpec:
 
     def size(self, n_tubes: int) -> int:
         """Length of the flat observation for n tubes."""
-        return 3 * n_tubes + (7 if self.vector else 1) + 1
+        branch = n_branch_features(n_tubes) if self.branch_features else 0
+        return 3 * n_tubes + (7 if self.vector else 1) + 1 + branch
 
     def tolerance_feature(self, tolerance: float) -> float:
         """The tolerance δ as a feature: log10(δ/1 mm)/2 (vector mode) or δ/s."""
@@ -154,6 +166,18 @@ def _joints_batch(out, q, lengths, lin_lo, lin_span, egocentric):  # pragma: no 
         out[n] = row
 
 
+def n_branch_features(n_tubes: int) -> int:
+    """How many branch features n tubes give: the stability measure and one twist per tube."""
+    return 1 + n_tubes
+
+
+def branch_features(stability: np.ndarray, twists: np.ndarray) -> np.ndarray:
+    """(N, 1 + n) features of equilibria with stability measures (N,) and base twists u_z(0) (N, n), 1/m."""
+    stability = np.atleast_1d(np.asarray(stability, dtype=np.float64))
+    twists = np.atleast_2d(np.asarray(twists, dtype=np.float64))
+    return np.concatenate([np.arcsinh(stability)[:, None], twists / TWIST_SCALE], axis=1)
+
+
 def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
@@ -198,19 +222,29 @@ class Observer:
         _joints_batch(out, _f64(q[:, self.nb:]), s.lengths, s.lin_lo, s.lin_span, self.spec.egocentric)
         return np.concatenate([self._base(q), out], axis=1) if self.nb else out
 
-    def flat(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray, tolerance: float) -> np.ndarray:
-        """Flat observations (N, d), float32, of measured joints q, measured tips and goals."""
+    def flat(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray, tolerance: float,
+             branch: np.ndarray | None = None) -> np.ndarray:
+        """Flat observations (N, d), float32, of measured joints q, measured tips and goals; with the
+        spec's branch features, `branch` (N, 1 + n) from branch_features() (ValueError without)."""
         s, sp = self.scaling, self.spec
         q = _f64(np.atleast_2d(q))
         k = self.n_base
-        out = np.empty((q.shape[0], self.size - k), dtype=np.float32)
+        nbf = n_branch_features(self.n_tubes) if sp.branch_features else 0
+        out = np.empty((q.shape[0], self.size - k - nbf), dtype=np.float32)
         _observe_batch(out, _f64(q[:, self.nb:]), _f64(np.atleast_2d(tip)), _f64(np.atleast_2d(goal)),
                        s.lengths, s.lin_lo, s.lin_span, sp.egocentric, sp.vector, float(sp.error_scale),
                        sp.tolerance_feature(tolerance))
+        if nbf:
+            if branch is None or np.shape(branch) != (q.shape[0], nbf):
+                raise ValueError(f"this observation ends with {nbf} branch features per row (stability, "
+                                 f"twists); got {None if branch is None else np.shape(branch)}")
+            out = np.concatenate([out, np.asarray(branch, dtype=np.float32)], axis=1)
         return np.concatenate([self._base(q).astype(np.float32), out], axis=1) if k else out
 
     def goal_dict(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray, tolerance: float) -> dict[str, np.ndarray]:
         """Dict observation for HER: joints + tolerance, tracked tip and goal (in units of error_scale)."""
+        if self.spec.branch_features:
+            raise ValueError("branch_features are for flat observations (not HER's goal dict)")
         sc = self.spec.error_scale
         j = self.joints(q)
         tol = np.full((j.shape[0], 1), self.spec.tolerance_feature(tolerance))
@@ -218,8 +252,9 @@ class Observer:
                 "achieved_goal": (np.atleast_2d(tip) / sc).astype(np.float32),
                 "desired_goal": (np.atleast_2d(goal) / sc).astype(np.float32)}
 
-    def __call__(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray, tolerance: float):
+    def __call__(self, q: np.ndarray, tip: np.ndarray, goal: np.ndarray, tolerance: float,
+                 branch: np.ndarray | None = None):
         """The spec's observation: flat array, or the goal dict when goal-conditioned."""
         if self.spec.goal_conditioned:
             return self.goal_dict(q, tip, goal, tolerance)
-        return self.flat(q, tip, goal, tolerance)
+        return self.flat(q, tip, goal, tolerance, branch)
