@@ -183,9 +183,9 @@ def test_branch_features_show_the_fold_and_the_model_follows_the_plants_branch()
 
 
 def test_the_refinement_moves_away_from_a_fold_in_its_null_space():
-    """Near a fold (tube 2 turned to 170°, the stability measure low) a step on a goal at the tip itself
-    moves the joints up the measure's gradient, the tip staying where it is to first order; off, or far
-    from a fold, nothing moves."""
+    """Near a fold (tube 2 turned to 170°, the stability measure low) a step on a moving goal at the tip
+    itself moves the joints up the measure's gradient, the tip staying where it is to first order; off,
+    far from a fold, or for a goal that stands still, nothing moves."""
     from ctr_policy.control_state import ControlLimits, ControlState
     from ctr_policy.controllers import FeedbackDLSController
 
@@ -200,16 +200,16 @@ def test_the_refinement_moves_away_from_a_fold_in_its_null_space():
     assert sol.followed[0] and sol.stability[0] < 2.0
     far = SNAP_Q[None].copy()
     assert model.solve(far, n_points=None).stability[0] > 3.0
-    for q0, low in ((q, True), (far, False)):
+    for q0, low, speed in ((q, True, 5e-3), (q, True, 0.0), (far, False, 5e-3)):
         for raise_at in (3.0, 0.0):
             ctrl = FeedbackDLSController(inner_iterations=4, raise_stability=raise_at)
             ctrl.track(model, q0)  # the branch the tubes are on (a cold solve would pick another at 170°)
             if low:
                 ctrl.branch._uz0 = sol.uz0.copy()
             tip = ctrl.track(model, q0)
-            dq = ctrl.delta(ControlState(q0, tip, tip), model, limits)
+            dq = ctrl.delta(ControlState(q0, tip, tip, np.array([[speed, 0.0, 0.0]])), model, limits)
             assert np.all(np.abs(dq) <= limits.step + 1e-12)
-            if not (low and raise_at):
+            if not (low and raise_at and speed):
                 assert np.max(np.abs(dq)) < 1e-9
                 continue
             after = model.solve(q0 + dq, initial_guess=ctrl.branch.twists, n_points=None)

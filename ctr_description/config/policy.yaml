@@ -15,6 +15,7 @@ ctr_policy:
     stability_margin: 0.1           # least Cosserat stability measure of a command
     stability_ensemble: 1           # plants every move is checked on (> 1: and tubes ±20 %, robust)
     plan_in_background: true        # a hybrid's Cosserat plans on a worker thread (the tick goes on)
+    raise_stability: 3.0            # moving targets on the Cosserat model: keep the refinement off folds (0: off)
     tip_input: model_offset         # model_offset | measured | latest (ctr_policy/tip_estimator.py)
     tip_time_constant: 0.2          # s: low-pass of the measured-minus-model tip offset
     tip_delay: 0.0                  # s: a tip sample's joints are looked up at its stamp minus this

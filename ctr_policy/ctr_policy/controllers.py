@@ -240,16 +240,20 @@ class FeedbackDLSController(DLSController):
 
     def __init__(self, damping: float = 1e-5, gain: float = 1.0, inner_iterations: int = 1,
                  settings: EstimatorSettings | None = None, active_joints: str = "all", chord: bool = True,
-                 fresh_after: int = 3, raise_stability: float = 3.0, null_step: float = 0.5):
+                 fresh_after: int = 3, raise_stability: float = 3.0, null_step: float = 0.25):
         super().__init__(damping=damping, gain=gain, inner_iterations=inner_iterations, active_joints=active_joints)
-        # Cosserat: where the branch's stability measure is under raise_stability, the step also moves in the
-        # null space of the tip's Jacobian up the measure's gradient (up to null_step of a step limit, more the
-        # nearer the fold), so tracking a path drifts away from a fold instead of into it (0: off)
+        # Cosserat: for a moving goal, where the branch's stability measure is under raise_stability, the step
+        # also moves in the null space of the tip's Jacobian up the measure's gradient (up to null_step of a
+        # step limit, more the nearer the fold), so tracking a path drifts away from a fold instead of into it
+        # (0: off). A goal that stands still is left to the refinement and the guard: on 500 precision targets
+        # the extra motion near goals that lie at a fold cost a snap (null_step 0.5) or a miss (0.25); on the
+        # demo circle 0.25 tracked closer than 0.5 (bench/fold_tracking.py: 0.009 vs 0.018 mm mean)
         if not (raise_stability >= 0.0 and 0.0 <= null_step <= 1.0):
             raise ValueError(f"raise_stability must be >= 0 and null_step in [0, 1], got {raise_stability!r}, "
                              f"{null_step!r}")
         self.raise_stability = float(raise_stability)
         self.null_step = float(null_step)
+        self._goal: np.ndarray | None = None  # each row's goal at the last call (which goals move)
         self.estimator = JacobianEstimator(settings)
         # a row whose measured error has not improved for this many calls solves a Jacobian at every inner
         # iterate (Newton, not the chord): where J is ill-conditioned the chord's iterates can cycle
@@ -272,6 +276,10 @@ class FeedbackDLSController(DLSController):
         from ctr_description.constraints import project
 
         S = limits.step
+        moving = np.linalg.norm(state.velocity(), axis=1) > 0.0
+        if self._goal is not None and self._goal.shape == state.goal.shape:
+            moving |= np.any(state.goal != self._goal, axis=1)
+        self._goal = state.goal.copy()
         # the model on the branch each row follows (Cosserat: its tips, Jacobians and trial tips solved from
         # the row's twist, not cold)
         tip0 = self.track(model, state.q)
@@ -290,7 +298,7 @@ class FeedbackDLSController(DLSController):
 
         total = self._one(model, limits, state.q, state.error, limit=self.inner_iterations == 1, jacobian=J)
         if self.inner_iterations == 1:
-            return self._away_from_folds(model, limits, state.q, uz, J, self._fit(total / S) * S)
+            return self._away_from_folds(model, limits, state.q, uz, J, self._fit(total / S) * S, moving)
         fresh = self._stalled(state) if self.chord else np.ones(len(total), dtype=bool)
         # each row takes the iterate whose step (as sent: fitted to the limits) its model predicts nearest
         # the goal, not the last: where J is ill-conditioned the iterates can overshoot, or aim at a solution
@@ -311,18 +319,19 @@ class FeedbackDLSController(DLSController):
             if fresh.any():
                 Jq[fresh] = self.jacobian(model, limits, q[fresh], None if uz is None else uz[fresh]) + D[fresh]
             total = (q - state.q) + self._one(model, limits, q, state.goal - pred, limit=False, jacobian=Jq)
-        return self._away_from_folds(model, limits, state.q, uz, J, self._fit(best / S) * S)
+        return self._away_from_folds(model, limits, state.q, uz, J, self._fit(best / S) * S, moving)
 
     def _away_from_folds(self, model: KinematicModel, limits: ControlLimits, q: np.ndarray, uz: np.ndarray | None,
-                         J: np.ndarray, step: np.ndarray) -> np.ndarray:
-        """step (N, n_joints) plus, for rows whose branch's stability measure is under raise_stability, a
-        move in the null space of J (N, 3, n_joints) up the measure's gradient: to first order the tip does
-        not move. Its size grows from 0 at raise_stability to null_step (of the step limits) at the fold,
-        within what the task step leaves of the limits. The gradient: forward differences on the branch."""
+                         J: np.ndarray, step: np.ndarray, moving: np.ndarray) -> np.ndarray:
+        """step (N, n_joints) plus, for rows with a moving goal (N,) whose branch's stability measure is under
+        raise_stability, a move in the null space of J (N, 3, n_joints) up the measure's gradient: to first
+        order the tip does not move. Its size grows from 0 at raise_stability to null_step (of the step
+        limits) at the fold, within what the task step leaves of the limits. The gradient: forward
+        differences on the branch."""
         stability = self.branch.stability
         if not self.raise_stability or uz is None or stability is None:
             return step
-        rows = np.flatnonzero(stability < self.raise_stability)
+        rows = np.flatnonzero(moving & (stability < self.raise_stability))
         if rows.size == 0:
             return step
         S = limits.step
@@ -356,6 +365,7 @@ class FeedbackDLSController(DLSController):
         self.estimator.reset()
         self.branch.reset()
         self.stall.reset()
+        self._goal = None
 
 
 class NumpyActor:

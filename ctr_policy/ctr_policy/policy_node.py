@@ -45,7 +45,7 @@ from ctr_sim.workspace import Workspace
 
 from .closed_loop import MODES, Tracker, default_mode, make_tracker_controller
 from .command_pacing import CommandPacing
-from .controllers import HybridController, PolicyLoadError
+from .controllers import FeedbackDLSController, HybridController, PolicyLoadError
 from .tip_estimator import TIP_INPUTS, TipInput
 
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
@@ -91,11 +91,18 @@ class PolicyNode(Node):
             self, "plan_in_background", True,
             description="a hybrid's Cosserat plans (0.3-0.5 s) on a worker thread, the refinement going on "
                         "meanwhile; false: the tick waits for its plan, and no commands go out")
+        p["raise_stability"] = declare(
+            self, "raise_stability", 3.0, minimum=0.0, maximum=100.0,
+            description="Cosserat: while the target moves and the stability measure is under this, the "
+                        "refinement (hybrid, dls) also moves in its null space away from the fold; 0: off")
         try:
             controller = make_tracker_controller(p["policy"], p["mode"], robot.name, p["model"])
             if isinstance(controller, HybridController):
                 controller.ensemble = int(p["stability_ensemble"])
                 controller.background = bool(p["plan_in_background"])
+            refinement = controller.dls if isinstance(controller, HybridController) else controller
+            if isinstance(refinement, FeedbackDLSController):
+                refinement.raise_stability = float(p["raise_stability"])
             self.tracker = Tracker(controller, p["mode"], robot=robot, model=p["model"], period=1.0 / float(p["rate"]))
             if isinstance(controller, HybridController) and getattr(self.tracker.model, "name", "") == "cosserat":
                 controller.prepare(self.tracker.model, self.tracker.limits.robot)
