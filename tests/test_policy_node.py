@@ -145,3 +145,13 @@ def test_a_tick_that_overruns_is_counted_and_reported(ros):
     assert loop.policy.stats()["overruns"] == 1 and loop.policy.stats()["inference_max_ms"] >= 120.0
     values = {kv.key: kv.value for d in loop.diags for st in d.status for kv in st.values}
     assert values["overruns"] == "1"
+
+
+def test_raise_stability_reaches_the_refinement_and_a_bad_value_is_refused(ros):
+    loop = Loop(ros, raise_stability=1.5)
+    assert loop.policy.tracker.controller.raise_stability == 1.5  # policy:=dls: the refinement itself
+    from ctr_description.node_params import ParameterError
+
+    with pytest.raises(ParameterError, match="raise_stability"):
+        PolicyNode(context=ros.context, parameter_overrides=[Parameter("policy", value="dls"),
+                                                               Parameter("raise_stability", value=-1.0)])
