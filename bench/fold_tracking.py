@@ -109,7 +109,7 @@ def main() -> int:
             axes[0, j].semilogy(r["t"][r["on"]], np.maximum(1e3 * r["error"][r["on"]], 1e-4),
                                 label=f"raise_stability {v:g}")
             axes[1, j].plot(r["t"][r["on"]], r["stability"][r["on"]], label=f"raise_stability {v:g}")
-        axes[0, j].set_title(f"{p}: |target - tip| (mm)")
+        axes[0, j].set_title(f"{p}: |target - tip| (mm, floored at 1e-4)")
         axes[1, j].axhline(0.1, color="k", lw=0.8, ls="--", label="guard margin")
         axes[1, j].set_title(f"{p}: stability measure of the commanded branch")
         axes[1, j].set_xlabel("time along the path (s)")
