@@ -202,7 +202,7 @@ def test_the_refinement_moves_away_from_a_fold_in_its_null_space():
     assert model.solve(far, n_points=None).stability[0] > 3.0
     for q0, low, speed in ((q, True, 5e-3), (q, True, 0.0), (far, False, 5e-3)):
         for raise_at in (3.0, 0.0):
-            ctrl = FeedbackDLSController(inner_iterations=4, raise_stability=raise_at)
+            ctrl = FeedbackDLSController(inner_iterations=4, raise_stability=raise_at, null_step=0.5)
             ctrl.track(model, q0)  # the branch the tubes are on (a cold solve would pick another at 170°)
             if low:
                 ctrl.branch._uz0 = sol.uz0.copy()

@@ -232,8 +232,9 @@ class FeedbackDLSController(DLSController):
     iterations (Gauss-Newton within one step's limits) use the measured tip moved by the model's
     predicted change plus D's: they refine where the plant is like the model, and every outer
     step starts again from the measurement, so the loop converges to the measured tip on a plant
-    the model gets wrong. With `chord` they keep the step's Jacobian. It keeps state between calls
-    (one row per environment of the batch).
+    the model gets wrong. With `chord` they keep the step's Jacobian. On the Cosserat model a moving
+    goal's step also climbs the stability measure in the Jacobian's null space near a fold
+    (`raise_stability`). It keeps state between calls (one row per environment of the batch).
     """
 
     name = "dls_feedback"
