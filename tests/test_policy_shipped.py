@@ -156,8 +156,9 @@ def test_shipped_cosserat_policy_regression_floor():
 
 def test_shipped_branch_policy_snaps_far_less_than_the_first_cosserat_policy():
     """Guards rig_3tube_ppo_cosserat_branch (ppo_cosserat_branch: observes its equilibrium, snap penalty 500):
-    on 200 nominal targets 79.5 % < 1 mm with 79 snaps against the first policy's 83.0 % with 1,361; on
-    this sample of 40, 67.5 % with 12 snaps against 72.5 % with 270 (docs/plant_and_model.md)."""
+    on 200 nominal targets it reaches 85.5 % < 1 mm with 30 snaps against the first policy's 83.0 % with
+    1,361; on this sample of 40, 80 % with 3 snaps against 72.5 % with 270 (docs/plant_and_model.md)."""
+    from ctr_policy.closed_loop import Tracker
     from ctr_policy.fast_inference import FastPolicy
     from ctr_policy.train import POLICY_DIR
 
@@ -166,8 +167,6 @@ def test_shipped_branch_policy_snaps_far_less_than_the_first_cosserat_policy():
     first = PolicyController.from_dir(POLICY_DIR / "rig_3tube_ppo_cosserat")
     m = targeting(branch, n_targets=40, seed=2025, max_steps=100)["metrics"]
     m0 = targeting(first, n_targets=40, seed=2025, max_steps=100)["metrics"]
-    assert m["success_rate"] >= 0.55 and m["median_error_mm"] <= 1.0
-    assert 4 * m["snaps"] <= m0["snaps"]
-    from ctr_policy.closed_loop import Tracker
-
+    assert m["success_rate"] >= max(0.7, m0["success_rate"]) and m["median_error_mm"] <= 1.0
+    assert 10 * m["snaps"] <= m0["snaps"]
     assert FastPolicy.build(branch, Tracker(branch).limits) is None  # its features need the model: general path

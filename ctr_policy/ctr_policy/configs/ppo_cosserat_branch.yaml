@@ -1,14 +1,14 @@
-# The rig's Cosserat policy that sees its equilibrium (issue 12): ppo_cosserat's recipe continued for 6M
+# The rig's Cosserat policy that sees its equilibrium (issue 12): ppo_cosserat's recipe continued for 10M
 # steps from its shipped policy (init_from: rig_3tube_ppo_cosserat) with the observation's branch features
-# (the stability measure and base twists of the equilibrium the tubes are on; new inputs start with zero
-# weights) and a snap penalty of 500. `ctr-train ppo_cosserat_branch`: 19.5 min on this 2-core machine
-# (5,100 steps/s). On 200 nominal Cosserat targets in 100 steps it snaps 79 times against the first
-# policy's 1,361 (79.5 vs 83.0 % < 1 mm), and behind the stability guard it reaches 64.5 vs 52 %
+# (the stability measure and base twists of the equilibrium the tubes are on; the new inputs start with
+# zero weights) and a snap penalty of 500. `ctr-train ppo_cosserat_branch`: 21.8 min on this 2-core
+# machine (7,660 steps/s). On 200 nominal Cosserat targets in 100 steps: 85.5 % < 1 mm with 30 snaps,
+# against the first policy's 83.0 % with 1,361; behind the stability guard 79.0 % (52.0 %), 0 snaps
 # (docs/plant_and_model.md, "A policy that sees its branch"). Deployed, the policy's own model follows
 # the branch to give the features (one Cosserat solve per tick).
 algo: ppo
 seed: 0
-total_timesteps: 6_000_000
+total_timesteps: 10_000_000
 n_envs: 64
 torch_threads: 1
 output_dir: runs/ppo_cosserat_branch

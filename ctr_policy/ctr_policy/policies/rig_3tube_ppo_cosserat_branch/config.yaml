@@ -1,6 +1,6 @@
 algo: ppo
 seed: 0
-total_timesteps: 6000000
+total_timesteps: 10000000
 n_envs: 64
 torch_threads: 1
 output_dir: runs/ppo_cosserat_branch
