@@ -204,6 +204,11 @@ def test_init_from_seeds_a_policy_that_observes_more_features(tmp_path):
     assert FastPolicy.build(ctrl, ControlLimits(core.robot, core.step_limits)) is None
     with pytest.raises(ValueError, match="branch of a Cosserat equilibrium"):
         ctrl.branch(make_model("constant_curvature", core.robot), core.q)
+    same_cfg = apply_overrides(load_config("ppo"), tiny)  # the same network: weights as saved
+    venv1 = make_training_env(same_cfg)
+    same = build_model(same_cfg, venv1, tmp_path / "same")
+    init_from_policy(same, venv1, src)
+    np.testing.assert_allclose(same.predict(obs[:, :-4], deterministic=True)[0], a_old, atol=1e-6)
     wide = apply_overrides(load_config("ppo"), [*tiny, "policy_kwargs.net_arch.pi=[64,64]"])
     venv2 = make_training_env(wide)
     with pytest.raises(ValueError, match="another observation or network"):

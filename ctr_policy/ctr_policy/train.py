@@ -334,7 +334,10 @@ def init_from_policy(model, venv, folder: Path, stats_weight: float = 1e5) -> No
     if extra is None:
         raise ValueError(f"init_from: {folder} was trained on another observation or network than this "
                          f"config's")
-    model.policy.load_state_dict(_pad_inputs(params["policy"], own))
+    if extra:  # the padded network; its optimiser starts afresh (its moments have the old shapes)
+        model.policy.load_state_dict(_pad_inputs(params["policy"], own))
+    else:  # the same network: weights and optimiser state, as before
+        model.set_parameters(str(folder / "model.zip"), exact_match=True, device="cpu")
     norm_file = folder / "normalization.json"
     if isinstance(venv, VecNormalize) and venv.norm_obs and norm_file.is_file():
         stats = ObsNormalisation.from_json(json.loads(norm_file.read_text())).flat_stats()
