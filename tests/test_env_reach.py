@@ -215,3 +215,43 @@ def test_cosserat_env_reports_and_penalises_unstable_configurations():
     np.testing.assert_allclose(r[1:], r0[1:])
     assert term[0] and not info["is_success"][0]
     np.testing.assert_array_equal(term[1:], term0[1:])
+
+
+@pytest.mark.parametrize("model", ["constant_curvature", "cosserat"])
+def test_replay_missed_repeats_a_missed_episode_on_its_own_plant(model):
+    """A missed episode comes back once (its plant's tubes, start pose and goal, so its start tip too);
+    a reached one never does, and evaluation plants draw their own targets whatever the config says."""
+    from ctr_policy.protocols import EvalCore
+    from ctr_sim.envs.core import ReachConfig, ReachCore
+
+    cfg = ReachConfig(robot="rig_3tube", model=model, max_steps=2, reset_mode="resample", replay_missed=0.5,
+                      domain_randomisation=0.2, tolerance=1e-9)
+    core = ReachCore(16, cfg, seed=0)
+    core.reset_envs(np.arange(16))
+    before = {k: getattr(core, k).copy() for k in ("goal", "start_q", "tip")}
+    kappa = core.params["kappa"].copy()
+    for _ in range(2):
+        *_, truncated, _ = core.step(np.zeros((16, core.action_size)))
+    assert truncated.all() and len(core.missed) == 16  # a tolerance of 1 nm: every episode missed
+    core.reset_envs(np.arange(16))
+    replays = 0
+    for i in range(16):
+        src = [j for j in range(16) if np.array_equal(core.goal[i], before["goal"][j])]
+        if src:
+            j = src[0]
+            replays += 1
+            np.testing.assert_array_equal(core.start_q[i], before["start_q"][j])
+            np.testing.assert_array_equal(core.params["kappa"][i], kappa[j])
+            np.testing.assert_allclose(core.tip[i], before["tip"][j], atol=1e-9)
+    assert 3 <= replays <= 13 and len(core.missed) == 16 - replays  # about half, each taken out once
+    reached = ReachCore(4, ReachConfig(robot="rig_3tube", model=model, max_steps=2, reset_mode="resample",
+                                       replay_missed=0.5, tolerance=1.0), seed=0)
+    reached.reset_envs(np.arange(4))
+    reached.step(np.zeros((4, reached.action_size)))
+    assert not reached.missed  # every episode reached its goal at once (a 1 m tolerance)
+    ev = EvalCore(4, cfg, seed=0, controller_model=None)
+    assert ev.cfg.replay_missed == 0.0
+    with pytest.raises(ValueError, match="replay_missed must be in"):
+        ReachConfig(replay_missed=1.0, reset_mode="resample").validate()
+    with pytest.raises(ValueError, match="needs reset_mode='resample'"):
+        ReachConfig(replay_missed=0.2).validate()

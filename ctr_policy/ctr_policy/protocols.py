@@ -40,7 +40,8 @@ class EvalCore(ReachCore):
 
     def __init__(self, n_envs: int, plant_cfg: ReachConfig, seed: int, controller_model: KinematicModel | None,
                  latency: int = 0):
-        super().__init__(n_envs, plant_cfg, seed=seed, count_steps=False)
+        # seeded targets are drawn, never a training run's replays of its misses
+        super().__init__(n_envs, replace(plant_cfg, replay_missed=0.0), seed=seed, count_steps=False)
         self.controller_model = controller_model if controller_model is not None else self.model
         self.controller_limits = ControlLimits(self.controller_model.robot, self.step_limits)
         self.delay = DelayLine(latency)

@@ -9,6 +9,7 @@ sensor noise; step: sensor noise), which makes N batched environments reproduce 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -29,6 +30,7 @@ ACTION_UNITS = ("normalised", "joint")
 # which joints act ([DDPG-IK] configurations): all (full, or the tubes alone on a robot without a
 # base), base (proximal: the tubes held) or tubes (distal on a robot with a base: the base held)
 ACTIVE_JOINTS = ("all", "base", "tubes")
+MISSED_CAPACITY = 4096  # missed episodes kept for replay_missed (the oldest go first)
 
 
 @dataclass
@@ -59,6 +61,9 @@ class ReachConfig:
     error_scale: float = 0.05  # m; error features are divided by this
     roll_limit_feature: bool = False  # RCM base: also observe the roll linearly over its limits (observation.py)
     reset_mode: str = "last_pose"  # [Thesis] training: next episode starts at the last pose
+    # resample mode: this share of new episodes repeats a missed one (its plant, start and goal; a miss
+    # is replayed once, and goes back in if missed again), so training dwells on what it cannot yet do
+    replay_missed: float = 0.0
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
     rotation_noise: float = 0.0  # sd of Gaussian noise on measured α (rad)
@@ -134,6 +139,10 @@ class ReachConfig:
         ):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if not 0.0 <= self.replay_missed < 1.0:
+            raise ValueError(f"replay_missed must be in [0, 1), got {self.replay_missed!r}")
+        if self.replay_missed and self.reset_mode != "resample":
+            raise ValueError("replay_missed needs reset_mode='resample' (a replay sets the start pose)")
         if self.max_steps < 1 or self.max_translation <= 0 or self.max_rotation <= 0:
             raise ValueError("max_steps, max_translation and max_rotation must be positive")
         if min(self.max_base_tilt, self.max_base_roll, self.max_base_insertion) <= 0:
@@ -214,6 +223,8 @@ class ReachCore:
         self.uz0 = np.zeros((n, self.nt))  # Cosserat: each environment's equilibrium branch (twist at the port)
         self.stability = np.ones(n)  # Cosserat: stability measure of each environment's equilibrium
         self.guarded = np.zeros(n, dtype=bool)  # guard_steps: whose last step was cut
+        self.start_q = np.zeros((n, nj))  # each episode's start pose (replay_missed)
+        self.missed: deque[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = deque(maxlen=MISSED_CAPACITY)
 
     # ----------------------------------------------------------------- kinematics
     def _cosserat_params(self, idx: np.ndarray) -> dict[str, np.ndarray] | None:
@@ -279,8 +290,20 @@ class ReachCore:
         cfg = self.cfg
         goal_q = np.empty((len(idx), self.robot.n_joints))
         fresh = np.zeros(len(idx), dtype=bool)
+        replayed: dict[int, np.ndarray] = {}
         for k, i in enumerate(idx):
             rng = self.rngs[i]
+            if (cfg.replay_missed and start is None and goal is None and self.missed
+                    and rng.random() < cfg.replay_missed):
+                j = int(rng.integers(len(self.missed)))
+                self.missed.rotate(-j)
+                q0, replayed[k], params = self.missed.popleft()
+                for key, v in params.items():
+                    self.params[key][i] = v
+                self.q[i], fresh[k] = q0, True
+                goal_q[k] = q0
+                self.started[i] = True
+                continue
             if self._dr:
                 p = cfg.domain_randomisation
                 self.params["kappa"][i] = self.robot.precurvatures * rng.uniform(1 - p, 1 + p, self.nt)
@@ -304,6 +327,8 @@ class ReachCore:
             self.goal[idx] = goal
         elif not self._branches:
             self.goal[idx] = self.forward(goal_q, idx)
+        for k, g in replayed.items():
+            self.goal[idx[k]] = g
         if start is not None:
             self.q[idx] = project(self.robot, start)
         if self._branches:
@@ -315,6 +340,7 @@ class ReachCore:
                     self.uz0[rows], self.stability[rows], self.tip[rows] = sol.uz0, sol.stability, sol.position
         else:
             self.tip[idx] = self.forward(self.q[idx], idx)
+        self.start_q[idx] = self.q[idx]
         self.steps[idx] = 0
         self._measure(idx)
 
@@ -400,6 +426,10 @@ class ReachCore:
         reward = reward - self.cfg.unstable_penalty * unstable - self.cfg.snap_penalty * snapped
         terminated = success | (unstable & self.cfg.terminate_unstable)
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
+        if self.cfg.replay_missed:
+            for i in np.flatnonzero(truncated):
+                self.missed.append((self.start_q[i].copy(), self.goal[i].copy(),
+                                    {key: v[i].copy() for key, v in self.params.items()}))
         info = {"error": err_true, "measured_error": err_meas, "tolerance": np.full(self.n_envs, tol),
                 "is_success": success.copy(), "delta_q": applied, "unstable": unstable, "snapped": snapped,
                 "guarded": self.guarded.copy() if self._branches else np.zeros(self.n_envs, dtype=bool)}
