@@ -59,6 +59,16 @@ def test_constant_and_from_any():
         ToleranceSchedule("quadratic")
 
 
+def test_end_is_the_tolerance_training_last_used():
+    """A constant schedule ignores `final` (a left-over from a linear config overridden with
+    kind=constant): its end, the δ a deployed policy observes, is δ(0), not `final`."""
+    for s in (ToleranceSchedule("constant", 0.001, 0.0005, 4_000_000),
+              ToleranceSchedule("linear", 0.020, 0.0005, 4_000_000),
+              ToleranceSchedule("exponential", 0.020, 0.0005, 4_000_000)):
+        assert s.end == pytest.approx(float(s(1e12)))
+    assert ToleranceSchedule("constant", 0.001, 0.0005, 0).end == 0.001
+
+
 @given(st.floats(1e-4, 0.05), st.floats(1e-4, 0.05), st.integers(1, 10**7), st.floats(0, 2e7))
 def test_schedules_monotone_and_bounded(a, b, n, t):
     for f in (linear, exponential):

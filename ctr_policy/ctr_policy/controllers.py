@@ -449,7 +449,7 @@ class PolicyController(Controller):
     def _final_tolerance(env_cfg: dict[str, Any]) -> float | None:
         from ctr_sim.envs.tolerance import ToleranceSchedule
 
-        return ToleranceSchedule.from_any(env_cfg.get("tolerance")).final
+        return ToleranceSchedule.from_any(env_cfg.get("tolerance")).end
 
     @classmethod
     def from_dir(cls, path: str | Path | None = None, device: str = "cpu") -> PolicyController:

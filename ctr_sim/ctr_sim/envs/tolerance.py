@@ -51,6 +51,11 @@ class ToleranceSchedule:
             return linear(t, self.initial, self.final, self.n_steps)
         return exponential(t, self.initial, self.final, self.n_steps)
 
+    @property
+    def end(self) -> float:
+        """δ once the schedule is over: the tolerance a trained policy last observed (constant: δ(0))."""
+        return self.initial if self.kind == "constant" else self.final
+
     @classmethod
     def from_any(cls, spec: ToleranceSchedule | dict | float | None) -> ToleranceSchedule:
         """Build from a schedule, a dict of fields, a float (constant δ) or None ([Thesis] default)."""
