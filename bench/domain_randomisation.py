@@ -41,8 +41,9 @@ def main() -> None:
     rows: dict[str, dict[float, dict[str, float]]] = {}
     for folder in args.policies:
         ctrl = make_controller("policy", folder)
-        train_dr = (ctrl.env_config or {}).get("domain_randomisation", 0.0)
-        name = f"{Path(folder).name} (trained ±{100 * train_dr:g} %)"
+        env = ctrl.env_config or {}
+        noise = f", tip σ {1e3 * env['tip_noise']:g} mm" if env.get("tip_noise") else ""
+        name = f"{Path(folder).name} (trained ±{100 * env.get('domain_randomisation', 0.0):g} %{noise})"
         rows[name] = {}
         for p in levels:
             seeds = [0] if p == 0 else list(range(1000, 1000 + args.plants))
@@ -72,6 +73,7 @@ def main() -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for name, r in rows.items():
@@ -79,6 +81,8 @@ def main() -> None:
         ax[1].plot([100 * p for p in levels], [r[p]["mean_error_mm"] for p in levels], "o-", label=name)
     ax[0].set(xlabel="held-out plant: tube parameters within ±P (%)", ylabel="success < 1 mm (%)")
     ax[1].set(xlabel="held-out plant: tube parameters within ±P (%)", ylabel="mean final error (mm)", yscale="log")
+    ax[1].yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+    ax[1].yaxis.set_minor_formatter(matplotlib.ticker.ScalarFormatter())
     ax[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out.with_suffix(".png"), dpi=120)
