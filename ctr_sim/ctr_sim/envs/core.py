@@ -63,6 +63,7 @@ class ReachConfig:
     reset_mode: str = "last_pose"  # [Thesis] training: next episode starts at the last pose
     # resample mode: this share of new episodes repeats a missed one (its plant, start and goal; a miss
     # is replayed once, and goes back in if missed again), so training dwells on what it cannot yet do
+    # (the misses are pooled over the batch: with it, N batched environments no longer reproduce N single ones)
     replay_missed: float = 0.0
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
