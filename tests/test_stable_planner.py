@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from ctr_description import load_robot
-from ctr_description.constraints import is_feasible, sample
+from ctr_description.constraints import is_feasible, project, sample
 from ctr_policy import protocols
 from ctr_policy.controllers import GuardedController, HybridController, PolicyController
+from ctr_policy.evaluate import make_controller
 from ctr_policy.stable_planner import aligned_legs, candidate_goals, follow_paths, plan_stable_goals, wrap
 from ctr_sim.kinematics import Cosserat
 from ctr_sim.stability_guard import SNAP_JUMP, StabilityGuard, ensemble_params
@@ -184,6 +185,28 @@ def test_hybrid_behind_the_guard_reaches_cosserat_targets_without_snapping():
     m = r["metrics"]
     assert m["snaps"] == 0
     assert m["success_rate"] >= 0.9, m
+
+
+def test_guarded_controller_checks_the_projected_command_the_plant_moves_to():
+    """The plant projects q + Δq onto the constraints, as policy_node does before its guard: the guard
+    must check that configuration. It checked the raw one, so near a travel limit its branch drifted
+    from the tubes' (6 snaps behind it in 200 nominal targets with dls_feedback; now 0)."""
+    ctrl = GuardedController(make_controller("dls_feedback", str(COSSERAT_POLICY)), 0.1)
+    core = protocols.make_core(ctrl, 40, 0, {"model": "cosserat"}, max_steps=60)
+    core.reset_envs(np.arange(40))
+    projected = 0
+    for _ in range(60):
+        active = np.linalg.norm(core.goal - core.tip, axis=1) >= 1e-3
+        state = protocols.control_state(core)
+        model, limits = protocols._controller_side(core)
+        raw = ctrl.inner.delta(state, model, limits)
+        projected += int(np.sum(np.any(np.abs(project(RIG, state.q + raw) - state.q - raw) > 1e-9, axis=1) & active))
+        dq = ctrl.delta(state, model, limits)
+        core.step(dq * active[:, None])
+        # the guard's tip at its last accepted command is the plant's: the same branch of the same model
+        np.testing.assert_allclose(ctrl._guard.tip[active], core.tip[active], atol=1e-6)
+    assert projected > 0  # the sample does reach the constraints, where the raw and sent commands differ
+    assert core.snaps.sum() == 0
 
 
 def test_hybrid_follows_a_two_leg_plan_to_a_goal_no_straight_path_reaches():

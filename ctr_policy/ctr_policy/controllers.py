@@ -908,9 +908,14 @@ class GuardedController(Controller):
         self._guard = None
 
     def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
+        from ctr_description.constraints import project
         from ctr_sim.stability_guard import StabilityGuard
 
         dq = self.inner.delta(state, model, limits)
+        if self.constrained:
+            # the runner projects q + Δq onto the constraints (policy_node projects before its guard too):
+            # check the configuration that will be sent, or the guard follows a branch the tubes are not on
+            dq = project(limits.robot, state.q + dq) - state.q
         if self._guard is None:
             self._guard = StabilityGuard(model.robot, self.margin, ensemble=self.ensemble)
         elif self._guard.robot is not model.robot:  # recalibrated tubes: each row stays on its branch
