@@ -194,15 +194,20 @@ def test_guarded_controller_checks_the_projected_command_the_plant_moves_to():
     ctrl = GuardedController(make_controller("dls_feedback", str(COSSERAT_POLICY)), 0.1)
     core = protocols.make_core(ctrl, 40, 0, {"model": "cosserat"}, max_steps=60)
     core.reset_envs(np.arange(40))
+    asked = []  # the inner controller's raw steps (recorded, not asked twice: it has an online Jacobian)
+    inner_delta = ctrl.inner.delta
+
+    def recording(state, model, limits):
+        dq = inner_delta(state, model, limits)
+        asked.append(np.any(np.abs(project(RIG, state.q + dq) - state.q - dq) > 1e-9, axis=1))
+        return dq
+
+    ctrl.inner.delta = recording
     projected = 0
     for _ in range(60):
         active = np.linalg.norm(core.goal - core.tip, axis=1) >= 1e-3
-        state = protocols.control_state(core)
-        model, limits = protocols._controller_side(core)
-        raw = ctrl.inner.delta(state, model, limits)
-        projected += int(np.sum(np.any(np.abs(project(RIG, state.q + raw) - state.q - raw) > 1e-9, axis=1) & active))
-        dq = ctrl.delta(state, model, limits)
-        core.step(dq * active[:, None])
+        protocols.apply(ctrl, core, active)
+        projected += int(np.sum(asked[-1] & active))
         # the guard's tip at its last accepted command is the plant's: the same branch of the same model
         np.testing.assert_allclose(ctrl._guard.tip[active], core.tip[active], atol=1e-6)
     assert projected > 0  # the sample does reach the constraints, where the raw and sent commands differ
