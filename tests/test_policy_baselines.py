@@ -75,8 +75,30 @@ def test_error_metrics():
 
 
 def test_precision_protocol_reports_fraction():
-    r = precision(DLSController(), n_targets=10, seed=0, max_steps=30)
+    r = precision(DLSController(), n_targets=10, seed=0, max_steps=100)
     assert 0.0 <= r["metrics"]["fraction_under_stop"] <= 1.0
+
+
+def test_targeting_stop_ends_episodes_deeper_and_still_judges_at_the_tolerance():
+    """stop < tolerance runs on past the 1 mm crossing (DLS then lands far deeper), stop 0 runs every
+    step, and success stays judged at the tolerance; ctr-eval refuses a stop outside [0, 1 mm]."""
+    crossed = targeting(DLSController(), n_targets=12, seed=1, max_steps=100)
+    deep = targeting(DLSController(), n_targets=12, seed=1, max_steps=100, stop=1e-5)
+    every = targeting(DLSController(), n_targets=12, seed=1, max_steps=100, stop=0.0)
+    assert crossed["metrics"]["stop_tolerance_mm"] == 1.0 and deep["metrics"]["stop_tolerance_mm"] == 0.01
+    assert deep["metrics"]["success_tolerance_mm"] == 1.0
+    e1, e2 = np.array(crossed["errors_m"]), np.array(deep["errors_m"])
+    ok = e1 < 1e-3
+    assert ok.sum() >= 10 and np.all(e2[ok] < 1e-4) and e1[ok].mean() > 10 * e2[ok].mean()  # crossing stops short
+    assert np.all(np.array(deep["lengths"])[ok] >= np.array(crossed["lengths"])[ok])
+    assert np.all(np.array(every["lengths"]) == 100)
+    with pytest.raises(ValueError, match="stop"):
+        targeting(DLSController(), n_targets=2, seed=1, stop=-1e-3)
+    from ctr_policy.evaluate import main
+
+    for bad in ("-0.001", "0.002", "nan"):
+        with pytest.raises(SystemExit):
+            main(["--stop", bad])
 
 
 def test_config_overrides_and_shipped_configs():

@@ -25,12 +25,14 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
              seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
              max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None,
              guard_ensemble: int = 1, tip_input: str = "latest", tip_time_constant: float = 0.2,
-             calibrate_online: int | None = None) -> dict[str, Any]:
+             calibrate_online: int | None = None, stop: float | None = None) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: the controllers' kinematic model (e.g. 'cosserat') instead of the one the policy was trained on;
     the plant runs it too unless `plant` names another (plant.model) or perturbs the tubes.
     max_steps: step limit of a targeting episode ([Thesis]: 50).
+    stop: a targeting episode ends under this error (m; 0: after max_steps) instead of on crossing the
+    1 mm success tolerance, which still judges it.
     guard: every controller's steps go through the stability guard with this margin (as policy_node's do);
     guard_ensemble: plants it checks on (1: the nominal model; K: and K - 1 with tubes ±20 %).
     tip_input: what the controllers take as the tip: 'latest' (the measurement) or 'model_offset'
@@ -43,6 +45,7 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
 
     results: dict[str, Any] = {"seed": seed, "targets": targets, "policy": str(policy or SHIPPED_POLICY),
                                "model": model or "as trained", "targeting_max_steps": max_steps,
+                               "targeting_stop_m": 1e-3 if stop is None else stop,
                                "plant": vars(plant) if plant else "as the model", "stability_guard": guard,
                                "guard_ensemble": guard_ensemble, "tip_input": tip_input,
                                "tip_time_constant_s": tip_time_constant, "calibrate_online": calibrate_online,
@@ -66,7 +69,7 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
             r = protocols.targeting(ctrl, targets, seed, max_steps=max_steps, latency=True, env=env,
-                                   plant=plant)
+                                   plant=plant, stop=stop)
             entry["targeting"] = r["metrics"]
             raw[(cname, "targeting")] = r
         elif pname == "precision":
@@ -100,8 +103,10 @@ def markdown(results: dict[str, Any]) -> str:
             rows = [(p, m)] if p != "path" else [(f"path/{k}", m[k]) for k in ("line", "circle")]
             for name, mm in rows:
                 tol = mm.get("success_tolerance_mm")
+                stop = mm.get("stop_tolerance_mm", tol)
+                until = "" if stop == tol else f", stopped under {stop:g} mm"
                 lines.append(
-                    f"| {c} | {name} | {100 * mm['success_rate']:.1f} % (< {tol:g} mm) | "
+                    f"| {c} | {name} | {100 * mm['success_rate']:.1f} % (< {tol:g} mm{until}) | "
                     f"{mm['mean_error_mm']:.3f} ± {mm['sd_error_mm']:.3f} | {mm['median_error_mm']:.3f} | "
                     f"{mm['p95_error_mm']:.3f} | {mm['max_error_mm']:.3f} | "
                     f"{mm.get('mean_episode_length', mm.get('steps_per_waypoint', float('nan'))):.2f} | "
@@ -200,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rotation-noise", type=float, default=0.0, help="sd of the measured rotations (rad)")
     ap.add_argument("--latency", type=int, default=0, help="measurements reach the controller this many steps late")
     ap.add_argument("--max-steps", type=int, default=50, help="targeting: step limit per episode ([Thesis]: 50)")
+    ap.add_argument("--stop", type=float, metavar="METRES",
+                    help="targeting: end an episode under this error (0: run --max-steps steps) instead of "
+                         "under the 1 mm success tolerance, which still judges it")
     ap.add_argument("--guard", type=float, metavar="MARGIN",
                     help="pass every step through the stability guard with this margin, as policy_node does")
     ap.add_argument("--guard-ensemble", type=int, default=1, metavar="K",
@@ -227,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"unknown protocol {p!r}")
     if args.max_steps < 1:
         ap.error(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.stop is not None and not (np.isfinite(args.stop) and 0 <= args.stop <= 1e-3):
+        ap.error(f"--stop must be an error in metres within [0, 0.001] (the success tolerance), got {args.stop}")
     if args.guard is not None and not args.guard >= 0:
         ap.error(f"--guard must be a margin >= 0, got {args.guard}")
     if args.guard_ensemble < 1:
@@ -244,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     out = evaluate(ctrls, protos, args.policy, args.targets, args.seed, args.starts, model=args.model,
                    max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard,
                    guard_ensemble=args.guard_ensemble, tip_input=args.tip_input,
-                   tip_time_constant=args.tip_time_constant, calibrate_online=args.calibrate_online)
+                   tip_time_constant=args.tip_time_constant, calibrate_online=args.calibrate_online,
+                   stop=args.stop)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -159,12 +159,20 @@ def _latency(ctrl: Controller, env: dict[str, Any] | None, seed: int, steps: int
 
 def targeting(ctrl: Controller, n_targets: int = 500, seed: int = 0, tolerance: float = 1e-3,
               max_steps: int = 50, env: dict[str, Any] | None = None, latency: bool = False,
-              plant: PlantSpec | None = None) -> dict[str, Any]:
-    """[Thesis] targeting: n seeded targets, start resampled, stop under `tolerance` (true tip) or at max_steps."""
+              plant: PlantSpec | None = None, stop: float | None = None) -> dict[str, Any]:
+    """[Thesis] targeting: n seeded targets, start resampled, stop under `tolerance` (true tip) or at max_steps.
+
+    stop: end an episode under this error instead (m; 0: run every step), success still judged at
+    `tolerance`: how far a controller gets inside the tolerance when it is not stopped on crossing it.
+    """
+    stop = tolerance if stop is None else stop
+    if not (np.isfinite(stop) and stop >= 0):
+        raise ValueError(f"stop must be a finite error >= 0 m, got {stop!r}")
     core = make_core(ctrl, n_targets, seed, env, max_steps, plant=plant)
     core.reset_envs(np.arange(n_targets))
-    r = run_episodes(ctrl, core, tolerance, max_steps)
+    r = run_episodes(ctrl, core, stop, max_steps)
     m = error_metrics(r["errors"], r["lengths"], tolerance)
+    m["stop_tolerance_mm"] = stop * 1e3
     m.update(core.snap_metrics())
     m["compute_ms_per_step_batched"] = 1e3 * r["compute_s"] / max(int(r["lengths"].sum()), 1)
     if latency:
