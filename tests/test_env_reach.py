@@ -255,3 +255,24 @@ def test_replay_missed_repeats_a_missed_episode_on_its_own_plant(model):
         ReachConfig(replay_missed=1.0, reset_mode="resample").validate()
     with pytest.raises(ValueError, match="needs reset_mode='resample'"):
         ReachConfig(replay_missed=0.2).validate()
+
+
+def test_hold_on_success_runs_the_episode_on_and_a_held_goal_is_no_miss():
+    """With hold_on_success an episode inside its tolerance goes on to max_steps (reward 0 there) and
+    ends truncated; one that ends outside is a miss for replay, one that ends inside is not."""
+    from ctr_sim.envs.core import ReachConfig, ReachCore
+
+    def run(hold: bool, tol: float) -> tuple[list, list, list, ReachCore]:
+        core = ReachCore(3, ReachConfig(robot="rig_3tube", max_steps=4, reset_mode="resample", replay_missed=0.5,
+                                        hold_on_success=hold, tolerance=tol), seed=0)
+        core.reset_envs(np.arange(3))
+        out = [core.step(np.zeros((3, core.action_size))) for _ in range(4)]
+        return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out], core
+
+    r, term, trunc, core = run(True, 1.0)  # a 1 m tolerance: inside from the first step
+    assert not np.any(term[:3]) and not np.any(trunc[:3]) and trunc[3].all() and not term[3].any()
+    assert np.all(np.array(r) == 0.0) and not core.missed
+    _, term, _, _ = run(False, 1.0)
+    assert term[0].all()  # the [Thesis] episode ends on success
+    r, term, trunc, core = run(True, 1e-9)
+    assert trunc[3].all() and np.all(np.array(r) < 0) and len(core.missed) == 3

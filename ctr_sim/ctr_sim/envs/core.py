@@ -65,6 +65,10 @@ class ReachConfig:
     # is replayed once, and goes back in if missed again), so training dwells on what it cannot yet do
     # (the misses are pooled over the batch: with it, N batched environments no longer reproduce N single ones)
     replay_missed: float = 0.0
+    # an episode goes on after success to max_steps (reward as ever: 0 inside the tolerance), so the
+    # policy learns to stay on the goal, as a deployed one must: a target held still is not an episode
+    # that ends, and a policy trained only to cross δ can drift out again ([Thesis] episodes end there)
+    hold_on_success: bool = False
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
     rotation_noise: float = 0.0  # sd of Gaussian noise on measured α (rad)
@@ -425,10 +429,10 @@ class ReachCore:
                                  self.joint_range, self.max_distance, self.cfg.success_bonus, self.action_size)
         success = err_meas <= tol
         reward = reward - self.cfg.unstable_penalty * unstable - self.cfg.snap_penalty * snapped
-        terminated = success | (unstable & self.cfg.terminate_unstable)
+        terminated = (unstable & self.cfg.terminate_unstable) | (success & ~self.cfg.hold_on_success)
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
         if self.cfg.replay_missed:
-            for i in np.flatnonzero(truncated):
+            for i in np.flatnonzero(truncated & ~success):
                 self.missed.append((self.start_q[i].copy(), self.goal[i].copy(),
                                     {key: v[i].copy() for key, v in self.params.items()}))
         info = {"error": err_true, "measured_error": err_meas, "tolerance": np.full(self.n_envs, tol),
