@@ -35,8 +35,11 @@ demo-hardware: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest
 
+# The rig's constant-curvature policy in two stages: ppo.yaml (rig_3tube_ppo, where every rig policy
+# starts), then ppo_precise.yaml from it (rig_3tube_ppo_precise, the shipped default).
 train: $(STAMP)
 	$(VENV)/bin/ctr-train ctr_policy/ctr_policy/configs/ppo.yaml --install
+	$(VENV)/bin/ctr-train ctr_policy/ctr_policy/configs/ppo_precise.yaml --install
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done

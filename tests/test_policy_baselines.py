@@ -107,13 +107,17 @@ def test_config_overrides_and_shipped_configs():
     assert cfg2["algo_kwargs"]["gamma"] == 0.9 and cfg["algo_kwargs"]["gamma"] != 0.9
     assert cfg2["env"]["tolerance"]["final"] == 0.001
     for name in ("ppo", "ppo_thesis", "a2c", "ddpg_her", "sac", "td3", "ddpg_her_curriculum",
-                 "ppo_curriculum_cosserat"):
+                 "ppo_curriculum_cosserat", "ppo_precise"):
         c = load_config(name)
         assert c["algo"] in ("ppo", "a2c", "ddpg", "sac", "td3")
         ReachConfig(**c["env"]).validate()  # every env key is a real option with an allowed value
     seed3 = load_config("ddpg_her_curriculum")
     assert (seed3["env"]["robot"], seed3["env"]["model"], seed3["n_envs"], seed3["total_timesteps"]) == (
         "curriculum_3tube", "cosserat", 19, 300_000)
+    from ctr_policy.controllers import SHIPPED_POLICY
+
+    precise = load_config("ppo_precise")  # `make train`'s second stage gives the shipped default
+    assert (precise["init_from"], precise["policy_name"]) == ("rig_3tube_ppo", SHIPPED_POLICY.name)
     t = load_config("ppo_thesis")["algo_kwargs"]
     assert (t["n_steps"], t["batch_size"], t["gamma"], t["n_epochs"], t["vf_coef"]) == (512, 32, 0.9, 4, 0.45)
 

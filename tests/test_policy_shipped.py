@@ -36,8 +36,8 @@ OPTIMUM_SHARE_50, OPTIMUM_MEAN_STEPS = 0.892, 27.9
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="the shipped constant-curvature policy reaches 83.8 % of 500 targets in 50 steps "
-                   "(30.2 steps mean), under the restated 88 %; strict: remove once a policy that does is shipped")
+                   reason="the shipped constant-curvature policy reaches 86.2 % of 500 targets in 50 steps "
+                   "(30.0 steps mean), under the restated 88 %; strict: remove once a policy that does is shipped")
 def test_shipped_policy_targeting_50_meets_the_restated_bar(policy):
     m = targeting(policy, n_targets=100, seed=2024)["metrics"]
     assert m["success_rate"] >= 0.985 * OPTIMUM_SHARE_50
@@ -45,10 +45,39 @@ def test_shipped_policy_targeting_50_meets_the_restated_bar(policy):
 
 
 def test_shipped_policy_regression_floor(policy):
-    """Guards the level the shipped checkpoint measured (500 targets: 83.8 % < 1 mm in 50, 99.2 % in 100 steps)."""
-    m = targeting(policy, n_targets=50, seed=2024, max_steps=100)["metrics"]
+    """Guards the level the shipped checkpoint measured on 500 targets in 100 steps: 100 % < 1 mm,
+    0.73 mm stopped on crossing 1 mm; 100 %, 0.37 mm stopped under its own 0.5 mm tolerance."""
+    assert SHIPPED_POLICY.name == "rig_3tube_ppo_precise"
+    crossing = targeting(policy, n_targets=50, seed=2024, max_steps=100)["metrics"]
+    assert crossing["success_rate"] >= 0.98  # measured 1.0 on this sample
+    assert crossing["mean_error_mm"] <= 0.85  # measured 0.76: lands well inside 1 mm, not just under it
+    own = targeting(policy, n_targets=50, seed=2024, max_steps=100, stop=5e-4)["metrics"]
+    assert own["success_rate"] >= 0.98 and own["mean_error_mm"] <= 0.45  # measured 1.0, 0.36 mm
+
+
+def test_precise_policy_stays_on_the_goal_it_reached():
+    """Run on for all 100 steps, the shipped policy holds the goal (measured 100 % < 1 mm, 0.07 mm on
+    500 targets), where the policy it was continued from drifts off some (97.6 %, 0.23 mm)."""
+    import torch
+
+    torch.set_num_threads(1)
+    held = targeting(PolicyController.from_dir(), n_targets=60, seed=2026, max_steps=100, stop=0.0)["metrics"]
+    assert held["success_rate"] >= 0.98 and held["mean_error_mm"] <= 0.2
+    base = targeting(PolicyController.from_dir(SHIPPED_POLICY.parent / "rig_3tube_ppo"), n_targets=60, seed=2026,
+                     max_steps=100, stop=0.0)["metrics"]
+    assert held["mean_error_mm"] < base["mean_error_mm"]
+
+
+def test_base_policy_regression_floor():
+    """rig_3tube_ppo (`make train`'s first stage, every rig policy's start) keeps its level: 500 targets,
+    83.8 % < 1 mm in 50 steps, 99.2 % and 0.77 mm in 100."""
+    import torch
+
+    torch.set_num_threads(1)
+    base = PolicyController.from_dir(SHIPPED_POLICY.parent / "rig_3tube_ppo")
+    m = targeting(base, n_targets=50, seed=2024, max_steps=100)["metrics"]
     assert m["success_rate"] >= 0.96  # measured 1.0 on this sample
-    assert m["mean_error_mm"] <= 0.85  # measured 0.78: lands well inside 1 mm, not just under it
+    assert m["mean_error_mm"] <= 0.85  # measured 0.78
 
 
 def test_hybrid_precision_sample(policy):

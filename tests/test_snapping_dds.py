@@ -93,5 +93,5 @@ def test_the_default_node_on_the_cosserat_model_is_the_cosserat_policy_behind_th
     assert cc.p["mode"] == "closed_loop" and not isinstance(cc.tracker.controller, HybridController)
     assert shipped_policy("rig_3tube", "cosserat") == POLICY_DIR / "rig_3tube_ppo_cosserat"
     assert shipped_policy("rig_3tube") == shipped_policy("rig_3tube", "constant_curvature")
-    assert shipped_policy("rig_3tube") == POLICY_DIR / "rig_3tube_ppo"
+    assert shipped_policy("rig_3tube") == POLICY_DIR / "rig_3tube_ppo_precise"
     assert shipped_policy("rcm_3tube", "cosserat") == shipped_policy("rcm_3tube")  # no Cosserat policy shipped

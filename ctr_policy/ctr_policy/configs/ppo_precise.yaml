@@ -1,0 +1,47 @@
+# The rig's constant-curvature policy for the 100-step targeting bar (issue 12): the shipped policy
+# (init_from: rig_3tube_ppo) continued with the sparse reward ([Thesis] eq. 3.9: -1 per step outside
+# the tolerance, so the shortest way in pays most), a longer horizon (γ 0.98), a constant 0.5 mm
+# tolerance, 100-step episodes and half of the new episodes repeating a missed one (env.replay_missed),
+# so training dwells on the targets at the edge of the workspace, where the misses are.
+algo: ppo
+seed: 0
+total_timesteps: 8_000_000
+n_envs: 64
+torch_threads: 1
+output_dir: runs/ppo_precise
+policy_name: rig_3tube_ppo_precise
+init_from: rig_3tube_ppo
+env:
+  robot: rig_3tube
+  model: constant_curvature
+  max_steps: 100
+  reward: sparse
+  reward_scale: 1000.0
+  goal_features: vector
+  joint_representation: proprioceptive
+  reset_mode: resample
+  action_scaling: adaptive
+  action_scale_distance: 0.002
+  success_bonus: 0.0
+  tolerance: {kind: constant, initial: 0.0005}
+  replay_missed: 0.5
+normalize: {obs: true, reward: true, clip_obs: 10.0}
+algo_kwargs:
+  n_steps: 128
+  batch_size: 2048
+  n_epochs: 5
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.45
+  max_grad_norm: 0.5
+policy_kwargs:
+  net_arch: {pi: [256, 256], vf: [256, 256]}
+  log_std_init: -0.5
+eval:
+  freq: 500_000
+  n_targets: 200
+  success_tolerance: 0.001
+checkpoint_freq: 1_000_000
