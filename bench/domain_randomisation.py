@@ -4,8 +4,8 @@ Each policy folder is evaluated (targeting, `--max-steps` steps, true tip) on th
 on plants whose precurvature, curved length, E and G are scaled within ±P by perturbation seeds the
 training never drew from (its plants come from per-environment generators seeded 0..n_envs-1 +
 the training seed; these use `ctr_sim.plant.perturbed_robot` with seeds 1000+), optionally with tip
-noise. Prints a Markdown table (mean over plants of the success rate under 1 mm and the mean final
-error) and writes a PNG next to it. The [Thesis] (Table 4.2) reports 1.62 mm (10 %) and 1.28 mm
+noise and joint-reading noise. Prints a Markdown table (mean over plants of the success rate under
+1 mm and the mean final error) and writes a PNG next to it. The [Thesis] (Table 4.2) reports 1.62 mm (10 %) and 1.28 mm
 (20 %), each on its own randomised plant.
 Run: OMP_NUM_THREADS=1 .venv/bin/python bench/domain_randomisation.py runs/A runs/B ... [--targets 200]
 """
@@ -31,6 +31,8 @@ def main() -> None:
     ap.add_argument("--perturb", default="0,0.1,0.2,0.4", help="comma-separated ±P of the held-out plants")
     ap.add_argument("--plants", type=int, default=3, help="held-out plants per P > 0")
     ap.add_argument("--tip-noise", type=float, default=0.0, help="sd per axis of the measured tip (m)")
+    ap.add_argument("--translation-noise", type=float, default=0.0, help="sd of the measured translations (m)")
+    ap.add_argument("--rotation-noise", type=float, default=0.0, help="sd of the measured rotations (rad)")
     ap.add_argument("--seed", type=int, default=7, help="targets' seed")
     ap.add_argument("--out", default="docs/domain_randomisation", help="stem of the .md, .json and .png written")
     args = ap.parse_args()
@@ -43,12 +45,17 @@ def main() -> None:
         ctrl = make_controller("policy", folder)
         env = ctrl.env_config or {}
         noise = f", tip σ {1e3 * env['tip_noise']:g} mm" if env.get("tip_noise") else ""
+        if env.get("translation_noise") or env.get("rotation_noise"):
+            noise += (f", joints σ {1e3 * env.get('translation_noise', 0.0):g} mm / "
+                      f"{np.degrees(env.get('rotation_noise', 0.0)):g}°")
         name = f"{Path(folder).name} (trained ±{100 * env.get('domain_randomisation', 0.0):g} %{noise})"
         rows[name] = {}
         for p in levels:
             seeds = [0] if p == 0 else list(range(1000, 1000 + args.plants))
             res = [targeting(ctrl, args.targets, args.seed, max_steps=args.max_steps,
-                             plant=PlantSpec(perturb=p, perturb_seed=s, tip_noise=args.tip_noise))["metrics"]
+                             plant=PlantSpec(perturb=p, perturb_seed=s, tip_noise=args.tip_noise,
+                                             translation_noise=args.translation_noise,
+                                             rotation_noise=args.rotation_noise))["metrics"]
                    for s in seeds]
             rows[name][p] = {"success_rate": float(np.mean([r["success_rate"] for r in res])),
                              "mean_error_mm": float(np.mean([r["mean_error_mm"] for r in res])),
@@ -56,7 +63,10 @@ def main() -> None:
             print(f"{name} on ±{100 * p:g} %: {100 * rows[name][p]['success_rate']:.1f} % < 1 mm, "
                   f"{rows[name][p]['mean_error_mm']:.3f} mm, {rows[name][p]['snaps']} snaps", flush=True)
     head = "| policy | " + " | ".join(f"plant ±{100 * p:g} %" for p in levels) + " |"
-    lines = [f"Targeting, {args.targets} targets, {args.max_steps}-step limit, tip noise {args.tip_noise * 1e3:g} mm; "
+    joints = (f", joint noise {args.translation_noise * 1e3:g} mm / {np.degrees(args.rotation_noise):g}°"
+              if args.translation_noise or args.rotation_noise else "")
+    lines = [f"Targeting, {args.targets} targets, {args.max_steps}-step limit, tip noise {args.tip_noise * 1e3:g} mm"
+             f"{joints}; "
              f"success < 1 mm / mean final error (true tip), mean over {args.plants} held-out plants per level", "",
              head, "|---|" + "---|" * len(levels)]
     for name, r in rows.items():

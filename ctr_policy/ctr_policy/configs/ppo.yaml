@@ -1,4 +1,5 @@
-# Default policy (make train): PPO on rig_3tube, constant-curvature model.
+# make train, first stage: PPO on rig_3tube, constant-curvature model (rig_3tube_ppo; the second stage,
+# ppo_precise.yaml, continues it into the shipped default rig_3tube_ppo_precise).
 # Differences from the thesis recipe (Table 3.2) and why: the observation carries the Cartesian error
 # vector (scaled, unit direction, log-norm) instead of only its norm; the per-step action limits
 # (±1 mm, ±5°) shrink linearly within 2 mm of the goal so that fine corrections are easy to express
