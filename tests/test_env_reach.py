@@ -270,9 +270,12 @@ def test_hold_on_success_runs_the_episode_on_and_a_held_goal_is_no_miss():
         return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out], core
 
     r, term, trunc, core = run(True, 1.0)  # a 1 m tolerance: inside from the first step
+    assert all(t.dtype == bool for t in term + trunc)  # int flags would index, not mask, in VecNormalize
     assert not np.any(term[:3]) and not np.any(trunc[:3]) and trunc[3].all() and not term[3].any()
     assert np.all(np.array(r) == 0.0) and not core.missed
-    _, term, _, _ = run(False, 1.0)
-    assert term[0].all()  # the [Thesis] episode ends on success
+    _, term, trunc, _ = run(False, 1.0)
+    assert term[0].all() and all(t.dtype == bool for t in term + trunc)  # the [Thesis] episode ends on success
+    with pytest.raises(ValueError, match="hold_on_success must be true or false"):
+        ReachConfig(hold_on_success="yes").validate()
     r, term, trunc, core = run(True, 1e-9)
     assert trunc[3].all() and np.all(np.array(r) < 0) and len(core.missed) == 3

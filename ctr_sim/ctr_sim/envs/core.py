@@ -65,7 +65,8 @@ class ReachConfig:
     # is replayed once, and goes back in if missed again), so training dwells on what it cannot yet do
     # (the misses are pooled over the batch: with it, N batched environments no longer reproduce N single ones)
     replay_missed: float = 0.0
-    # an episode goes on after success to max_steps (reward as ever: 0 inside the tolerance), so the
+    # an episode goes on after success to max_steps (reward as ever: 0 inside the tolerance, plus the
+    # depth bonus on every step held there), so the
     # policy learns to stay on the goal, as a deployed one must: a target held still is not an episode
     # that ends, and a policy trained only to cross δ can drift out again ([Thesis] episodes end there)
     hold_on_success: bool = False
@@ -168,8 +169,9 @@ class ReachConfig:
         if (self.snap_penalty or self.guard_steps or self.branch_features) and self.model != "cosserat":
             raise ValueError("snap_penalty, guard_steps and branch_features need model='cosserat' (the only "
                              "model whose tubes snap)")
-        if not isinstance(self.branch_features, bool):
-            raise ValueError(f"branch_features must be true or false, got {self.branch_features!r}")
+        for name in ("branch_features", "hold_on_success", "terminate_unstable"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
 
 class ReachCore:
@@ -429,7 +431,7 @@ class ReachCore:
                                  self.joint_range, self.max_distance, self.cfg.success_bonus, self.action_size)
         success = err_meas <= tol
         reward = reward - self.cfg.unstable_penalty * unstable - self.cfg.snap_penalty * snapped
-        terminated = (unstable & self.cfg.terminate_unstable) | (success & ~self.cfg.hold_on_success)
+        terminated = (unstable & bool(self.cfg.terminate_unstable)) | (success & (not self.cfg.hold_on_success))
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
         if self.cfg.replay_missed:
             for i in np.flatnonzero(truncated & ~success):
