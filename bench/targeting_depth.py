@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps({"seeds": seeds, "targets": args.targets, "results": {
-        p: {k: {**v, "errors_m": None, "mean_error_mm": 1e3 * float(np.mean(v["errors_m"]))} for k, v in r.items()}
+        Path(p).name: {k: {**v, "errors_m": None, "mean_error_mm": 1e3 * float(np.mean(v["errors_m"]))}
+                       for k, v in r.items()}
         for p, r in results.items()}}, indent=1))
     import matplotlib
 

@@ -75,11 +75,11 @@ def test_error_metrics():
 
 
 def test_precision_protocol_reports_fraction():
-    r = precision(DLSController(), n_targets=10, seed=0, max_steps=100)
+    r = precision(DLSController(), n_targets=10, seed=0, max_steps=30)
     assert 0.0 <= r["metrics"]["fraction_under_stop"] <= 1.0
 
 
-def test_targeting_stop_ends_episodes_deeper_and_still_judges_at_the_tolerance():
+def test_targeting_stop_ends_episodes_deeper_and_still_judges_at_the_tolerance(capsys):
     """stop < tolerance runs on past the 1 mm crossing (DLS then lands far deeper), stop 0 runs every
     step, and success stays judged at the tolerance; ctr-eval refuses a stop outside [0, 1 mm]."""
     crossed = targeting(DLSController(), n_targets=12, seed=1, max_steps=100)
@@ -96,9 +96,12 @@ def test_targeting_stop_ends_episodes_deeper_and_still_judges_at_the_tolerance()
         targeting(DLSController(), n_targets=2, seed=1, stop=-1e-3)
     from ctr_policy.evaluate import main
 
+    with pytest.raises(ValueError, match="stop must be"):
+        targeting(DLSController(), n_targets=2, seed=1, stop=2e-3)  # past the tolerance: success unreachable
     for bad in ("-0.001", "0.002", "nan"):
         with pytest.raises(SystemExit):
             main(["--stop", bad])
+        assert "--stop must be" in capsys.readouterr().err
 
 
 def test_config_overrides_and_shipped_configs():

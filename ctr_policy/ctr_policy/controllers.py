@@ -34,7 +34,7 @@ from .tip_estimator import BranchTip
 POLICY_DIR = Path(__file__).parent / "policies"
 # the rig's constant-curvature policy: `ppo.yaml`'s (rig_3tube_ppo, the [Thesis] recipe's heir and the
 # start of every rig policy's training) continued by `ppo_precise.yaml` to reach nearly every target in
-# 100 steps and stay on it (docs/plant_and_model.md, "A policy that reaches the edge of the workspace")
+# 100 steps and stay on it (docs/plant_and_model.md, "A constant-curvature policy for the edge of the workspace")
 SHIPPED_POLICY = POLICY_DIR / "rig_3tube_ppo_precise"
 # the policy `policy:=shipped` means on each shipped robot description (the rig's by default)
 SHIPPED_BY_ROBOT = {"rig_3tube": SHIPPED_POLICY.name, "rcm_3tube": "rcm_3tube_ppo_full",

@@ -104,7 +104,7 @@ def markdown(results: dict[str, Any]) -> str:
             for name, mm in rows:
                 tol = mm.get("success_tolerance_mm")
                 stop = mm.get("stop_tolerance_mm", tol)
-                until = "" if stop == tol else f", stopped under {stop:g} mm"
+                until = "" if stop == tol else (f", stopped under {stop:g} mm" if stop else ", never stopped")
                 lines.append(
                     f"| {c} | {name} | {100 * mm['success_rate']:.1f} % (< {tol:g} mm{until}) | "
                     f"{mm['mean_error_mm']:.3f} ± {mm['sd_error_mm']:.3f} | {mm['median_error_mm']:.3f} | "

@@ -166,8 +166,8 @@ def targeting(ctrl: Controller, n_targets: int = 500, seed: int = 0, tolerance: 
     `tolerance`: how far a controller gets inside the tolerance when it is not stopped on crossing it.
     """
     stop = tolerance if stop is None else stop
-    if not (np.isfinite(stop) and stop >= 0):
-        raise ValueError(f"stop must be a finite error >= 0 m, got {stop!r}")
+    if not (np.isfinite(stop) and 0 <= stop <= tolerance):
+        raise ValueError(f"stop must be an error in [0, tolerance = {tolerance:g}] m, got {stop!r}")
     core = make_core(ctrl, n_targets, seed, env, max_steps, plant=plant)
     core.reset_envs(np.arange(n_targets))
     r = run_episodes(ctrl, core, stop, max_steps)

@@ -1,5 +1,5 @@
 # The rig's policy on its exact mechanics (issue 12): PPO on rig_3tube with the torsionally compliant
-# Cosserat model, fine-tuned from the shipped constant-curvature policy (init_from), so one run of
+# Cosserat model, fine-tuned from ppo.yaml's constant-curvature policy (init_from: rig_3tube_ppo), so one run of
 # `make train` stays within 30 minutes on 2 cores. The plant follows its equilibrium branch step by
 # step (snapping included), goals are tips of stable equilibria (det >= stability_margin), and the
 # tubes' precurvature, curved length, E and G are randomised ±20 % per episode so the policy holds

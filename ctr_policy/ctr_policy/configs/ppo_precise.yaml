@@ -1,5 +1,5 @@
-# The rig's constant-curvature policy for the 100-step targeting bar (issue 12): the shipped policy
-# (init_from: rig_3tube_ppo) continued with the sparse reward ([Thesis] eq. 3.9: -1 per step outside
+# The rig's constant-curvature policy for the 100-step targeting bar (issue 12), make train's second
+# stage: ppo.yaml's policy (init_from: rig_3tube_ppo) continued with the sparse reward ([Thesis] eq. 3.9: -1 per step outside
 # the tolerance, so the shortest way in pays most), a longer horizon (γ 0.98), a constant 0.5 mm
 # tolerance, 100-step episodes and half of the new episodes repeating a missed one (env.replay_missed),
 # so training dwells on the targets at the edge of the workspace, where the misses are.
