@@ -47,7 +47,7 @@ def main() -> None:
         noise = f", tip σ {1e3 * env['tip_noise']:g} mm" if env.get("tip_noise") else ""
         if env.get("translation_noise") or env.get("rotation_noise"):
             noise += (f", joints σ {1e3 * env.get('translation_noise', 0.0):g} mm / "
-                      f"{np.degrees(env.get('rotation_noise', 0.0)):g}°")
+                      f"{np.degrees(env.get('rotation_noise', 0.0)):.2g}°")
         name = f"{Path(folder).name} (trained ±{100 * env.get('domain_randomisation', 0.0):g} %{noise})"
         rows[name] = {}
         for p in levels:
@@ -63,7 +63,7 @@ def main() -> None:
             print(f"{name} on ±{100 * p:g} %: {100 * rows[name][p]['success_rate']:.1f} % < 1 mm, "
                   f"{rows[name][p]['mean_error_mm']:.3f} mm, {rows[name][p]['snaps']} snaps", flush=True)
     head = "| policy | " + " | ".join(f"plant ±{100 * p:g} %" for p in levels) + " |"
-    joints = (f", joint noise {args.translation_noise * 1e3:g} mm / {np.degrees(args.rotation_noise):g}°"
+    joints = (f", joint noise {args.translation_noise * 1e3:g} mm / {np.degrees(args.rotation_noise):.2g}°"
               if args.translation_noise or args.rotation_noise else "")
     lines = [f"Targeting, {args.targets} targets, {args.max_steps}-step limit, tip noise {args.tip_noise * 1e3:g} mm"
              f"{joints}; "

@@ -36,28 +36,30 @@ OPTIMUM_SHARE_50, OPTIMUM_MEAN_STEPS = 0.892, 27.9
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="the shipped constant-curvature policy reaches 86.2 % of 500 targets in 50 steps "
-                   "(30.0 steps mean), under the restated 88 %; strict: remove once a policy that does is shipped")
+                   reason="the shipped constant-curvature policy reaches 85.0 % of the bar's 500 targets in 50 "
+                   "steps (30.2 steps mean), under the restated 88 %; strict: remove once a policy that does is shipped")
 def test_shipped_policy_targeting_50_meets_the_restated_bar(policy):
-    m = targeting(policy, n_targets=100, seed=2024)["metrics"]
+    # the bar's own sample (500 targets, seed 0; 3 s here): 100 targets are too few, seed 2024's gave 89 %
+    m = targeting(policy, n_targets=500, seed=0)["metrics"]
     assert m["success_rate"] >= 0.985 * OPTIMUM_SHARE_50
     assert m["mean_episode_length"] <= 1.1 * OPTIMUM_MEAN_STEPS
 
 
 def test_shipped_policy_regression_floor(policy):
     """Guards the level the shipped checkpoint measured on 500 targets in 100 steps: 100 % < 1 mm,
-    0.73 mm stopped on crossing 1 mm; 100 %, 0.37 mm stopped under its own 0.5 mm tolerance."""
+    0.72 mm stopped on crossing 1 mm; 100 %, 0.37 mm stopped under its own 0.5 mm tolerance."""
     assert SHIPPED_POLICY.name == "rig_3tube_ppo_precise"
     crossing = targeting(policy, n_targets=50, seed=2024, max_steps=100)["metrics"]
     assert crossing["success_rate"] >= 0.98  # measured 1.0 on this sample
-    assert crossing["mean_error_mm"] <= 0.85  # measured 0.76: lands well inside 1 mm, not just under it
+    assert crossing["mean_error_mm"] <= 0.85  # measured 0.71: lands well inside 1 mm, not just under it
     own = targeting(policy, n_targets=50, seed=2024, max_steps=100, stop=5e-4)["metrics"]
     assert own["success_rate"] >= 0.98 and own["mean_error_mm"] <= 0.45  # measured 1.0, 0.36 mm
 
 
 def test_precise_policy_stays_on_the_goal_it_reached():
     """Run on for all 100 steps, the shipped policy holds the goal (measured 100 % < 1 mm, 0.07 mm on
-    500 targets), where the policy it was continued from drifts off some (97.6 %, 0.23 mm)."""
+    500 targets; 0.05 mm on these 60), where the policy it was continued from drifts off some (97.6 %,
+    0.23 mm; 96.7 %, 0.22 mm on these)."""
     import torch
 
     torch.set_num_threads(1)

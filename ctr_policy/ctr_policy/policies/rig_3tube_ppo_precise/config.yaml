@@ -3,7 +3,7 @@ seed: 0
 total_timesteps: 8000000
 n_envs: 64
 torch_threads: 1
-output_dir: runs/ppo_precise
+output_dir: runs/ppo_precise_fixed
 policy_name: rig_3tube_ppo_precise
 init_from: rig_3tube_ppo
 env:
