@@ -37,7 +37,8 @@ OPTIMUM_SHARE_50, OPTIMUM_MEAN_STEPS = 0.892, 27.9
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,
                    reason="the shipped constant-curvature policy reaches 85.0 % of the bar's 500 targets in 50 "
-                   "steps (30.2 steps mean), under the restated 88 %; strict: remove once a policy that does is shipped")
+                   "steps (30.2 steps mean), under the restated 88 %; strict: remove once a policy that does "
+                   "is shipped")
 def test_shipped_policy_targeting_50_meets_the_restated_bar(policy):
     # the bar's own sample (500 targets, seed 0; 3 s here): 100 targets are too few, seed 2024's gave 89 %
     m = targeting(policy, n_targets=500, seed=0)["metrics"]
