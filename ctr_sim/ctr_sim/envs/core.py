@@ -66,9 +66,9 @@ class ReachConfig:
     # (the misses are pooled over the batch: with it, N batched environments no longer reproduce N single ones)
     replay_missed: float = 0.0
     # an episode goes on after success to max_steps (reward as ever: 0 inside the tolerance, plus the
-    # depth bonus on every step held there), so the
-    # policy learns to stay on the goal, as a deployed one must: a target held still is not an episode
-    # that ends, and a policy trained only to cross δ can drift out again ([Thesis] episodes end there)
+    # depth bonus on every step held there), so the policy learns to stay on the goal, as a deployed one
+    # must: a target held still is not an episode that ends, and a policy trained only to cross δ can
+    # drift out again ([Thesis] episodes end there)
     hold_on_success: bool = False
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
