@@ -279,3 +279,52 @@ def test_hold_on_success_runs_the_episode_on_and_a_held_goal_is_no_miss():
         ReachConfig(hold_on_success="yes").validate()
     r, term, trunc, core = run(True, 1e-9)
     assert trunc[3].all() and np.all(np.array(r) < 0) and len(core.missed) == 3
+
+
+def test_time_shaping_telescopes_to_the_potentials_and_pays_for_progress():
+    """Potential-based shaping (time_shaping): per episode, Σ γ^t (shaped - sparse) = w(γ^T Φ_T - Φ_0)
+    whatever the actions (so the optimal policies are the sparse reward's), and a step towards the
+    quickest goal configuration earns more than the step away from it."""
+    from ctr_sim.envs.core import ReachConfig, ReachCore
+    from ctr_sim.time_optimal import chebyshev_steps
+
+    kw = dict(robot="rig_3tube", reward="sparse", reset_mode="resample", max_steps=8, tolerance=1e-4)
+    w, gamma = 2.0, 0.9
+    shaped = ReachCore(4, ReachConfig(**kw, time_shaping=w, shaping_gamma=gamma, time_shaping_samples=20_000), seed=3)
+    plain = ReachCore(4, ReachConfig(**kw), seed=3)
+    for c in (shaped, plain):
+        c.reset_envs(np.arange(4))
+    np.testing.assert_array_equal(shaped.q, plain.q)  # the table draws from no environment's generator
+    phi0 = shaped.potential.copy()
+    assert np.all(phi0 < 0) and (shaped.time_to_go.count > 0).all()
+    rng = np.random.default_rng(0)
+    total = np.zeros(4)
+    for t in range(8):
+        a = rng.uniform(-1, 1, (4, shaped.action_size))
+        rs, term, _, _ = shaped.step(a)
+        rp, term_p, _, _ = plain.step(a)
+        np.testing.assert_array_equal(term, term_p)
+        assert not term.any()
+        total += gamma ** t * (rs - rp)
+    np.testing.assert_allclose(total, w * (gamma ** 8 * shaped.potential - phi0), atol=1e-9)
+
+    shaped.reset_envs(np.arange(4))
+    ttg = shaped.time_to_go
+    _, steps = chebyshev_steps(shaped.q[:, None], ttg.candidates, shaped.step_limits, 3)
+    d, _ = chebyshev_steps(shaped.q, ttg.candidates[np.arange(4), steps.argmin(1)], shaped.step_limits, 3)
+    towards = np.clip(d / shaped.step_limits, -1, 1)
+    q0 = shaped.q.copy()
+    r_towards = shaped.step(towards)[0]
+    shaped.q = q0.copy()
+    shaped.tip = shaped.forward(q0)
+    shaped.potential = shaped._potential()
+    r_away = shaped.step(-towards)[0]
+    assert np.all(r_towards > r_away + 1.0)
+    from ctr_policy.controllers import DLSController
+    from ctr_policy.protocols import make_core
+
+    assert make_core(DLSController(), 2, 0, env={"time_shaping": 1.0}).time_to_go is None  # a training reward
+    with pytest.raises(ValueError, match="time_shaping needs a model with one tip"):
+        ReachConfig(time_shaping=1.0, model="cosserat").validate()
+    with pytest.raises(ValueError, match="time_shaping must be >= 0"):
+        ReachConfig(time_shaping=-1.0).validate()

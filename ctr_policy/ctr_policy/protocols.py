@@ -83,6 +83,7 @@ def make_core(ctrl: Controller, n: int, seed: int, env: dict[str, Any] | None = 
     kw = {k: 0.0 for k in ("domain_randomisation", "translation_noise", "rotation_noise", "tip_noise")}
     tol = ctrl.obs_tolerance if ctrl.obs_tolerance is not None else 1e-3
     kw["tolerance"] = {"kind": "constant", "initial": tol, "final": tol, "n_steps": 0}
+    kw["time_shaping"] = 0.0  # a training reward: an evaluation builds no table for it
     own = ctrl.env_config or {}
     env = {k: v for k, v in (env or {}).items() if k not in own or k == "model"}  # the controller's own win
     cfg = controller_config(ctrl, env.pop("robot", None), env.pop("model", None), **{

@@ -245,8 +245,10 @@ def make_training_env(cfg: dict[str, Any], stats_path: Path | None = None):
 
     from ctr_sim.envs.vec import CtrReachVecEnv
 
-    venv = CtrReachVecEnv(int(cfg["n_envs"]), seed=cfg.get("seed"), goal_env=bool(cfg.get("her")),
-                          **env_kwargs(cfg))
+    kwargs = env_kwargs(cfg)
+    if kwargs.get("time_shaping") and "shaping_gamma" not in kwargs:  # the shaping's γ is the algorithm's
+        kwargs["shaping_gamma"] = float(cfg.get("algo_kwargs", {}).get("gamma", 0.99))
+    venv = CtrReachVecEnv(int(cfg["n_envs"]), seed=cfg.get("seed"), goal_env=bool(cfg.get("her")), **kwargs)
     norm = cfg.get("normalize") or {}
     if norm.get("obs") or norm.get("reward"):
         if stats_path is not None and stats_path.exists():

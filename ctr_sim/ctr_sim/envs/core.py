@@ -19,6 +19,7 @@ from ctr_description.constraints import base_bounds, project, sample, translatio
 from ctr_sim.kinematics import Cosserat, KinematicModel, arc_chain, make_model
 from ctr_sim.kinematics.rcm_base import shaft_transform
 from ctr_sim.stability_guard import SNAP_JUMP
+from ctr_sim.time_optimal import GoalConfigurations, TimeToGo
 
 from . import rewards
 from .actions import ACTION_SCALINGS, ActionScaling
@@ -70,6 +71,13 @@ class ReachConfig:
     # must: a target held still is not an episode that ends, and a policy trained only to cross δ can
     # drift out again ([Thesis] episodes end there)
     hold_on_success: bool = False
+    # potential-based shaping towards the quickest goal configuration (ctr_sim.time_optimal.TimeToGo):
+    # reward + w(γΦ(s') - Φ(s)), Φ = -(full-speed steps to go); the same optimal policies (Ng et al.
+    # 1999), with a signal on every step for time lost. w = 0: off. shaping_gamma must be the
+    # algorithm's γ (ctr-train sets it); the table holds time_shaping_samples feasible configurations
+    time_shaping: float = 0.0
+    shaping_gamma: float = 0.99
+    time_shaping_samples: int = 2_000_000
     domain_randomisation: float = 0.0  # ±p (fraction) on precurvature, curved length and E per episode
     translation_noise: float = 0.0  # sd of Gaussian noise on measured β (m)
     rotation_noise: float = 0.0  # sd of Gaussian noise on measured α (rad)
@@ -169,6 +177,12 @@ class ReachConfig:
         if (self.snap_penalty or self.guard_steps or self.branch_features) and self.model != "cosserat":
             raise ValueError("snap_penalty, guard_steps and branch_features need model='cosserat' (the only "
                              "model whose tubes snap)")
+        if self.time_shaping:
+            if not (self.time_shaping > 0 and 0 < self.shaping_gamma <= 1 and self.time_shaping_samples >= 1000):
+                raise ValueError("time_shaping must be >= 0, shaping_gamma in (0, 1], time_shaping_samples >= 1000")
+            if self.model == "cosserat":
+                raise ValueError("time_shaping needs a model with one tip per configuration (constant_curvature, "
+                                 "dominant_stiffness): its table of goal configurations is a forward pass")
         for name in ("branch_features", "hold_on_success", "terminate_unstable"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -232,6 +246,13 @@ class ReachCore:
         self.guarded = np.zeros(n, dtype=bool)  # guard_steps: whose last step was cut
         self.start_q = np.zeros((n, nj))  # each episode's start pose (replay_missed)
         self.missed: deque[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = deque(maxlen=MISSED_CAPACITY)
+        self.time_to_go: TimeToGo | None = None
+        if cfg.time_shaping:
+            if self.nb:
+                raise ValueError("time_shaping covers the tubes' joints only, not an RCM base")
+            self.time_to_go = TimeToGo(GoalConfigurations(self.robot, self.model, self.step_limits,
+                                                          cfg.time_shaping_samples), n)
+        self.potential = np.zeros(n)  # time_shaping: Φ of each environment's state
 
     # ----------------------------------------------------------------- kinematics
     def _cosserat_params(self, idx: np.ndarray) -> dict[str, np.ndarray] | None:
@@ -350,6 +371,13 @@ class ReachCore:
         self.start_q[idx] = self.q[idx]
         self.steps[idx] = 0
         self._measure(idx)
+        if self.time_to_go is not None:
+            drawn = goal_q.copy()
+            drawn[list(replayed)] = np.nan  # a replayed goal's configuration is not kept
+            if goal is not None:
+                drawn[:] = np.nan
+            self.time_to_go.set_goals(idx, self.goal[idx], drawn)
+            self.potential[idx] = self._potential()[idx]
 
     def _sample(self, rng: np.random.Generator) -> np.ndarray:
         """One feasible q (1, n_joints) from rng, the held joints (see ReachConfig.active_joints) at
@@ -372,6 +400,11 @@ class ReachCore:
                 return q[0], sol
         raise RuntimeError(f"no stable {what} in {tries} draws: is stability_margin "
                            f"({self.cfg.stability_margin}) too large for {self.robot.name}?")
+
+    def _potential(self) -> np.ndarray:
+        """Φ (N,) of time_shaping: minus the full-speed steps to go, 0 inside the tolerance."""
+        inside = np.linalg.norm(self.goal - self.tip, axis=-1) <= self.current_tolerance()
+        return np.where(inside, 0.0, -self.time_to_go(self.q))
 
     def _measure(self, idx: np.ndarray) -> None:
         """Noisy joint readings and tip tracking for environments idx (draws from their generators)."""
@@ -432,6 +465,10 @@ class ReachCore:
         success = err_meas <= tol
         reward = reward - self.cfg.unstable_penalty * unstable - self.cfg.snap_penalty * snapped
         terminated = (unstable & bool(self.cfg.terminate_unstable)) | (success & (not self.cfg.hold_on_success))
+        if self.time_to_go is not None:
+            phi = np.where(terminated, 0.0, self._potential())  # Φ of a terminal state is 0
+            reward = reward + self.cfg.time_shaping * (self.cfg.shaping_gamma * phi - self.potential)
+            self.potential = phi
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
         if self.cfg.replay_missed:
             for i in np.flatnonzero(truncated & ~success):
