@@ -105,6 +105,8 @@ def protocol_optimum(args: argparse.Namespace, limits: tuple[int, ...] = (50, 10
               f"reach: policy {steps[both].mean():.1f}, optimum {opt[both].mean():.1f} (+"
               f"{100 * (steps[both].mean() / opt[both].mean() - 1):.0f} %); reachable but missed: "
               f"{int((o & ~p).sum())}")
+        print(f"      mean episode length as ctr-eval counts it (a miss counts its {limit} steps): optimum "
+              f"{np.minimum(opt, limit).mean():.1f}, policy {np.minimum(steps, limit).mean():.1f}")
 
 
 if __name__ == "__main__":

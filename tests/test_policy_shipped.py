@@ -28,17 +28,19 @@ def test_shipped_policy_files_are_complete():
     assert len(norm["mean"]) == len(norm["var"])
 
 
-# The 50-step bar, restated (issue 12, item 6): "99 % in 50 steps" contradicted its own protocol, since
-# bench/targeting_bound.py shows no controller can reach more than 89.2 % of such targets within 50
-# steps (mean 27.9 steps at the very least). Restated: >= 98.5 % of the optimum's share (88 %), with
-# mean steps within 10 % of the optimum's (<= 30.7).
-OPTIMUM_SHARE_50, OPTIMUM_MEAN_STEPS = 0.892, 27.9
+# The 50-step bar, restated (issue 12, item 6): "99 % in 50 steps" contradicted its own protocol.
+# Restated: >= 98.5 % of the optimum's share, with mean steps within 10 % of the optimum's. The
+# optimum on this very sample (`bench/targeting_bound.py --protocol-seed 0`: the quickest goal
+# configuration within 1 mm of each goal, polished) reaches 88.4 % of the 500 targets within 50 steps,
+# 26.8 steps mean as ctr-eval counts (a miss counts 50): so >= 87.1 % and <= 29.5 steps. The issue's
+# 88 % came from the first estimate of the optimum, 89.2 % on random start/goal pairs.
+OPTIMUM_SHARE_50, OPTIMUM_MEAN_STEPS = 0.884, 26.8
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,
                    reason="the shipped constant-curvature policy reaches 85.0 % of the bar's 500 targets in 50 "
-                   "steps (30.2 steps mean), under the restated 88 %; strict: remove once a policy that does "
-                   "is shipped")
+                   "steps (30.2 steps mean), under 98.5 % of the optimum's 88.4 % (87.1 %); strict: remove once "
+                   "a policy that does is shipped")
 def test_shipped_policy_targeting_50_meets_the_restated_bar(policy):
     # the bar's own sample (500 targets, seed 0; 3 s here): 100 targets are too few, seed 2024's gave 89 %
     m = targeting(policy, n_targets=500, seed=0)["metrics"]
