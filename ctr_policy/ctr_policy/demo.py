@@ -74,14 +74,17 @@ DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are 
 
 def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("circle", "line"),
         speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False,
-        model: str = "cosserat", robot: str = "rig_3tube", executor: str = "events") -> dict:
+        model: str = "cosserat", robot: str = "rig_3tube", executor: str = "events",
+        sim_params: dict | None = None, policy_params: dict | None = None) -> dict:
     """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG).
 
     model: the simulated plant's kinematic model (and the controllers'); 'shipped' then means the
     policy trained on it (the Cosserat one for 'cosserat'), and mode 'auto' the hybrid on the Cosserat
     model, closed_loop on the other (closed_loop.default_mode). robot: a description name or file; on a
     robot with an RCM base the paths are the thesis' about its port at home, in frame rcm. executor:
-    'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor) for the one process's nodes."""
+    'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor) for the one process's nodes.
+    sim_params / policy_params: more parameters of sim_node (a plant that differs: perturb, perturb_seed,
+    tip_noise, ...) and policy_node (online_calibration, ...), validated by the nodes as any others."""
     from ctr_description.node_runtime import EXECUTORS, make_executor, require_loopback, settle_heap, use_loopback
 
     if executor not in EXECUTORS:
@@ -104,11 +107,13 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     rclpy.init(context=ctx)
     # the events executor's callbacks cost far less: p99 target-to-command 12.7-16.4 vs 22-28 ms on the Cosserat rig
     ex = make_executor(executor, ctx)
-    sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot)])
+    sim = SimNode(context=ctx, parameter_overrides=[Parameter("model", value=model), Parameter("robot", value=robot),
+                                                    *(Parameter(k, value=v) for k, v in (sim_params or {}).items())])
     # the snapping guard protects tubes that snap: on this simulated plant only if it runs the Cosserat model
     pol = PolicyNode(context=ctx, parameter_overrides=[
         Parameter("policy", value=policy), Parameter("mode", value=mode), Parameter("model", value=model),
-        Parameter("stability_guard", value=sim.model.name == "cosserat"), Parameter("robot", value=robot)])
+        Parameter("stability_guard", value=sim.model.name == "cosserat"), Parameter("robot", value=robot),
+        *(Parameter(k, value=v) for k, v in (policy_params or {}).items())])
     mon = rclpy.create_node("ctr_demo_monitor", context=ctx)
     state: dict = {"tip": None, "target": None, "commands": 0}
     mon.create_subscription(PoseStamped, "tip_pose", lambda m: state.__setitem__(
@@ -123,7 +128,8 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     results: dict = {}
     retired: list = []  # path nodes done with, destroyed after the executor
     summary: dict = {"policy": policy, "mode": pol.p["mode"], "model": model, "robot": robot,
-                     "speed_mm_s": speed * 1e3}
+                     "speed_mm_s": speed * 1e3, "sim_params": dict(sim_params or {}),
+                     "policy_params": dict(policy_params or {})}
     try:
         start_pub = mon.create_publisher(PointStamped, "target", 10)
         for name in paths:
