@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from ctr_description import DEFAULT_ROBOT, constraints, load_robot
 from ctr_sim.kinematics import make_model
+from ctr_sim.time_optimal import chebyshev_steps
 
 
 def main() -> None:
@@ -56,12 +57,11 @@ def main() -> None:
     q0 = constraints.sample(robot, args.pairs, rng)
     qg = constraints.sample(robot, args.pairs, rng)
     goals = model.tip_position(qg)
+    step = np.r_[np.full(n, args.max_translation), np.full(n, args.max_rotation)]
     steps = np.empty(args.pairs)
     for k in range(args.pairs):
         cand = np.vstack([Q[tree.query_ball_point(goals[k], args.radius)], qg[k : k + 1]])
-        db = np.abs(cand[:, :n] - q0[k, :n]) / args.max_translation
-        da = np.abs((cand[:, n:] - q0[k, n:] + np.pi) % (2 * np.pi) - np.pi) / args.max_rotation
-        steps[k] = np.ceil(np.maximum(db.max(1), da.max(1)).min())
+        steps[k] = np.ceil(chebyshev_steps(q0[k], cand, step, n)[1].min())
     print(f"bench/targeting_bound.py — {robot.name}, {args.pairs} random start/goal pairs, limits "
           f"{args.max_translation * 1e3:g} mm and {math.degrees(args.max_rotation):g}° per step")
     print(f"  fewest steps any controller needs: mean {steps.mean():.1f}, median {np.median(steps):.0f}, "
