@@ -60,6 +60,12 @@ def _rotation_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def unbounded_rotations(robot: Robot) -> np.ndarray:
+    """Which tube rotations have no limits (n_tubes,) bool: those turn the short way round, modulo 2π."""
+    lo, hi = _rotation_bounds(robot)
+    return ~(np.isfinite(lo) & np.isfinite(hi))
+
+
 def base_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of the RCM base's joints (4,), +-inf where a rotation is unbounded; (0,) without a base."""
     if robot.rcm is None:

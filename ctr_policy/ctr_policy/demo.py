@@ -69,13 +69,35 @@ def _reach_start(ex, mon, pub, pol, point: np.ndarray, timeout: float) -> float:
     return time.monotonic() - t0
 
 
+def _calibrate(ex, mon, pol, timeout: float = 180.0) -> dict:
+    """Call policy_node's calibrate service once its inputs are fresh and wait for the sweep to end."""
+    from std_srvs.srv import Trigger
+
+    t0 = time.monotonic()
+    client = mon.create_client(Trigger, "calibrate")
+    while not (client.service_is_ready() and pol.inputs_fresh()):
+        if time.monotonic() - t0 > 30.0:
+            raise RuntimeError("policy_node's calibrate service or its inputs did not come up within 30 s")
+        ex.spin_once(timeout_sec=0.01)
+    future = client.call_async(Trigger.Request())
+    while not future.done() or pol.sweep_phase is not None:
+        if time.monotonic() - t0 > timeout:
+            raise RuntimeError(f"the calibration sweep did not end within {timeout:g} s ({pol.sweep_phase})")
+        ex.spin_once(timeout_sec=0.005)
+    if not future.result().success:
+        raise RuntimeError(f"calibrate refused: {future.result().message}")
+    mon.destroy_client(client)
+    return {"seconds": time.monotonic() - t0, "outcome": pol.calibration_outcome,
+            "fitted": pol.calibration.current is not None, "poses": pol.calibration.cal.n_samples}
+
+
 DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are placed for
 
 
 def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("circle", "line"),
         speed: float = 0.005, settle: float = 0.5, out: Path | None = None, quiet: bool = False,
         model: str = "cosserat", robot: str = "rig_3tube", executor: str = "events",
-        sim_params: dict | None = None, policy_params: dict | None = None) -> dict:
+        sim_params: dict | None = None, policy_params: dict | None = None, calibrate: bool = False) -> dict:
     """Run the closed-loop demo; returns the summary (also written as JSON next to the PNG).
 
     model: the simulated plant's kinematic model (and the controllers'); 'shipped' then means the
@@ -84,7 +106,9 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     robot with an RCM base the paths are the thesis' about its port at home, in frame rcm. executor:
     'events' (rclpy's EventsExecutor) or 'single' (SingleThreadedExecutor) for the one process's nodes.
     sim_params / policy_params: more parameters of sim_node (a plant that differs: perturb, perturb_seed,
-    tip_noise, ...) and policy_node (online_calibration, ...), validated by the nodes as any others."""
+    tip_noise, ...) and policy_node (online_calibration, ...), validated by the nodes as any others.
+    calibrate: before the paths, call policy_node's `calibrate` service (a calibration sweep, then the
+    tubes fitted to it) and wait for it to end, as on a rig whose tubes are not known to 20 %."""
     from ctr_description.node_runtime import EXECUTORS, make_executor, require_loopback, settle_heap, use_loopback
 
     if executor not in EXECUTORS:
@@ -131,6 +155,10 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
                      "speed_mm_s": speed * 1e3, "sim_params": dict(sim_params or {}),
                      "policy_params": dict(policy_params or {})}
     try:
+        if calibrate:
+            summary["calibration"] = _calibrate(ex, mon, pol)
+            say(f"ctr-demo: calibration sweep in {summary['calibration']['seconds']:.1f} s: "
+                f"{summary['calibration']['outcome']}")
         start_pub = mon.create_publisher(PointStamped, "target", 10)
         for name in paths:
             path = make_path(name, speed, False, robot=pol.robot, model=model)
@@ -211,10 +239,12 @@ def main(argv: list[str] | None = None) -> int:
 
     ap.add_argument("--executor", default="events", choices=EXECUTORS,
                     help="rclpy executor of the demo's one process: events (EventsExecutor) or single")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="run policy_node's calibration sweep first and control on the fitted tubes")
     args = ap.parse_args(argv)
     t0 = time.monotonic()
     run(args.policy, args.mode, tuple(args.paths.split(",")), args.speed, out=args.out, model=args.model,
-        robot=args.robot, executor=args.executor)
+        robot=args.robot, executor=args.executor, calibrate=args.calibrate)
     print(f"ctr-demo: done in {time.monotonic() - t0:.1f} s")
     return 0
 

@@ -279,6 +279,8 @@ class BackgroundCalibration:
         self._worker: threading.Thread | None = None
         self._done: Adoption | FitReport | None = None
         self._next = -np.inf
+        self._requested = False
+        self._request_index: int | None = None  # the fit that answers request(): its index in reports
 
     def offer(self, q: np.ndarray, tip: np.ndarray) -> None:
         """One (joints, measured tip) pair, kept if the joints moved enough since the last one kept."""
@@ -293,6 +295,17 @@ class BackgroundCalibration:
     def busy(self) -> bool:
         return self._worker is not None and self._worker.is_alive()
 
+    def request(self) -> None:
+        """Fit at the next poll once no fit runs, whatever the period, max_fits and min_samples say (at
+        least 8 poses): a calibration sweep has just ended. `answered` tells when that fit is done."""
+        self._requested, self._request_index = True, None
+
+    @property
+    def answered(self) -> FitReport | None:
+        """The report of the fit request() asked for, once it is done (None: not asked, or still running)."""
+        k = self._request_index
+        return self.reports[k] if k is not None and len(self.reports) > k else None
+
     def poll(self) -> Adoption | None:
         """A fit finished since the last call and adopted (else None); starts the next fit when due."""
         out = None
@@ -305,8 +318,10 @@ class BackgroundCalibration:
                 out = done
             elif done is not None:
                 self.reports.append(done)
-        if (self._worker is None and len(self.reports) < self.max_fits and self.clock() >= self._next
-                and self.cal.n_samples >= self.min_samples):
+        due = len(self.reports) < self.max_fits and self.clock() >= self._next and self.cal.n_samples >= self.min_samples
+        if self._worker is None and ((self._requested and self.cal.n_samples >= 8) or due):
+            if self._requested:
+                self._requested, self._request_index = False, len(self.reports)
             self._next = self.clock() + self.period
             with self._lock:
                 snap = self.cal.copy()

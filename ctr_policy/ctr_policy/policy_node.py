@@ -18,7 +18,10 @@ noise), each tip sample once with the joints at its stamp (`measured`), or the n
 tick (`latest`: only right for a tip as fresh as the joints).
 `online_calibration` fits the model's tubes to the tracked tips as the robot moves (in a worker
 thread, ctr_policy.online_calibration) and controls on the fitted tubes once they predict held-out
-samples better; `/diagnostics` says when (key calibration).
+samples better; `/diagnostics` says when (key calibration). Service `calibrate` (std_srvs/Trigger; or
+`calibrate_on_start`) runs a calibration sweep first (ctr_policy.calibration_sweep): the robot visits
+seeded poses with near-aligned tubes, every move checked snap-free on plants ±20 % off, then the tubes
+are fitted to the tips it measured there; targets are held meanwhile (state calibrating).
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ from .controllers import FeedbackDLSController, HybridController, PolicyLoadErro
 from .tip_estimator import TIP_INPUTS, TipInput
 
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
+CALIBRATING = "calibrating"
+SWEEP_ENSEMBLE = 8  # plants a calibration sweep's moves are checked on (the tubes are not known yet)
 OVERRUN_PERIODS = 5  # a tick whose controller took longer than this many periods is reported
 
 
@@ -146,14 +151,23 @@ class PolicyNode(Node):
                                                description="poses (half a step apart) before the first fit")
         p["calibration_period"] = declare(self, "calibration_period", 20.0, positive=True, maximum=3600.0,
                                           description="seconds between fits (three at most)")
+        p["calibrate_on_start"] = declare(
+            self, "calibrate_on_start", False,
+            description="run the calibration sweep (service calibrate) once joint_states and tip_pose first arrive")
+        p["calibration_poses"] = declare(self, "calibration_poses", 20, minimum=1, maximum=200,
+                                         description="poses a calibration sweep visits (about 0.35 s each)")
+        p["calibration_max_relative"] = declare(
+            self, "calibration_max_relative", 1.5, positive=True, maximum=float(np.pi / 2),
+            description="largest rotation of one tube relative to another in a calibration sweep (rad)")
         self.calibration = None
         if p["online_calibration"]:
-            from .online_calibration import BackgroundCalibration
-
-            self.calibration = BackgroundCalibration(self.robot, self.tracker.model.name, self.tracker.limits.step,
-                                                     int(p["calibration_min_samples"]),
-                                                     float(p["calibration_period"]),
-                                                     table=isinstance(controller, HybridController))
+            self.calibration = self.make_calibration(int(p["calibration_min_samples"]), 3)
+        self.sweep_phase: str | None = None  # planning, moving, fitting (None: no calibration sweep)
+        self.sweep_run = None
+        self.sweep_worker = None
+        self.sweep_result = None
+        self.sweep_started = False
+        self.calibration_outcome = ""  # how the last calibration sweep ended
         self.p = p
         self.q: np.ndarray | None = None
         self.tip: np.ndarray | None = None
@@ -179,6 +193,7 @@ class PolicyNode(Node):
         self.create_subscription(JointState, "joint_states", self.on_joints, 10)
         self.create_subscription(PoseStamped, "tip_pose", self.on_tip, 10)
         self.create_service(Trigger, "stop", self.on_stop)
+        self.create_service(Trigger, "calibrate", self.on_calibrate)
         self.period = 1.0 / float(p["rate"])
         self.pacing = CommandPacing(self.period)
         self.tick_start = time.monotonic()
@@ -244,6 +259,8 @@ class PolicyNode(Node):
         new_goal = self.target is None or np.linalg.norm(p - self.target) > 0.0
         self.target = p
         self.target_stamp = Time.from_msg(msg.header.stamp)
+        if self.sweep_phase is not None:  # held until the calibration ends (not a latency: nothing answers it)
+            return
         if new_goal:
             self.answered = False
             # answered at once unless a command just went out (command_pacing): the latency is not bound to
@@ -257,6 +274,8 @@ class PolicyNode(Node):
 
     def on_stop(self, request, response):
         self.target = None
+        if self.sweep_phase is not None:
+            self.end_calibration(WARN, "calibration sweep stopped by the stop service")
         self.state = IDLE
         fresh = self.q is not None and time.monotonic() - self.q_time <= float(self.p["stale_timeout"])
         if fresh:
@@ -288,6 +307,13 @@ class PolicyNode(Node):
         self.tick_start = time.monotonic()
         if self.calibration is not None:
             self.adopt(self.calibration.poll())
+        if self.p["calibrate_on_start"] and not self.sweep_started and self.inputs_fresh():
+            ok, text = self.start_calibration()
+            if not ok:
+                self.report(ERROR, f"calibrate_on_start: {text}")
+        if self.sweep_phase is not None:
+            self.calibration_tick()
+            return
         if self.target is None:
             return
         if not self.inputs_fresh():
@@ -351,6 +377,105 @@ class PolicyNode(Node):
                 self.notes.append((WARN, f"stability guard: {guarded.reason}; {kept}"))
         self.publish_command(project(self.robot, guarded.command))  # feasible to round-off, like every command
 
+    # --- calibration sweep ----------------------------------------------------------------------
+    def make_calibration(self, min_samples: int, max_fits: int):
+        """The background calibration the node fits its tubes with (online_calibration or a sweep)."""
+        from .online_calibration import BackgroundCalibration
+
+        return BackgroundCalibration(self.robot, self.tracker.model.name, self.tracker.limits.step, min_samples,
+                                     float(self.p["calibration_period"]), max_fits=max_fits,
+                                     table=isinstance(self.tracker.controller, HybridController))
+
+    def on_calibrate(self, request, response):
+        response.success, response.message = self.start_calibration()
+        return response
+
+    def start_calibration(self) -> tuple[bool, str]:
+        """Plan a calibration sweep from where the robot is (a worker thread: seconds of solves)."""
+        import threading
+
+        from .calibration_sweep import SweepError, plan_sweep
+
+        self.sweep_started = True
+        if self.sweep_phase is not None:
+            return False, f"already calibrating ({self.sweep_phase})"
+        if not self.inputs_fresh():
+            return False, "no fresh joint_states and tip_pose: the sweep needs both (nothing was moved)"
+        if self.calibration is None:  # online_calibration off: one fit, at the end of the sweep
+            self.calibration = self.make_calibration(int(self.p["calibration_min_samples"]), 0)
+        q0, step = self.q.copy(), self.tracker.limits.step.copy()
+        poses, rel = int(self.p["calibration_poses"]), float(self.p["calibration_max_relative"])
+
+        def plan() -> None:
+            try:
+                self.sweep_result = plan_sweep(self.robot, q0, step, poses, rel, float(self.p["stability_margin"]),
+                                               SWEEP_ENSEMBLE)
+            except (SweepError, ValueError) as exc:
+                self.sweep_result = exc
+
+        self.sweep_result, self.sweep_phase, self.state = None, "planning", CALIBRATING
+        self.sweep_worker = threading.Thread(target=plan, daemon=True, name="calibration_sweep")
+        self.sweep_worker.start()
+        text = (f"calibration sweep: planning {poses} poses (relative rotations within {rel:g} rad, every move "
+                f"checked on {SWEEP_ENSEMBLE} plants); targets are held until it ends")
+        self.report(OK, text)
+        return True, text
+
+    def calibration_tick(self) -> None:
+        """One tick of a calibration sweep: wait for the plan, command the next step, or wait for the fit."""
+        from .calibration_sweep import SweepRun
+
+        if self.sweep_phase == "planning":
+            if self.sweep_worker.is_alive():
+                return
+            plan = self.sweep_result
+            if isinstance(plan, Exception):
+                self.end_calibration(ERROR, f"calibration sweep not run: {plan}")
+                return
+            self.sweep_run = SweepRun(self.robot, plan, self.tracker.limits.step)
+            self.sweep_phase = "moving"
+            self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses, {plan.commands} commands "
+                            f"(about {plan.commands * self.period:.0f} s), least stability {plan.stability:.2f}")
+        if self.sweep_phase == "moving":
+            if not self.inputs_fresh():
+                return  # paused: nothing is commanded on stale readings
+            cmd = self.sweep_run.command(self.q)
+            if cmd is None:
+                self.sweep_phase = "fitting"
+                self.calibration.request()
+                self.report(OK, f"calibration sweep: done ({self.sweep_run.skipped} poses skipped); fitting the "
+                                f"tubes to {self.calibration.cal.n_samples} poses")
+                return
+            guarded = self.guard.check_path(self.q, cmd)
+            self.sweep_run.held(guarded.fraction)
+            if guarded.limited:
+                self.limited_commands += 1
+                if not self.notes:
+                    self.notes.append((WARN, f"calibration sweep: stability guard: {guarded.reason}"))
+            self.publish_command(project(self.robot, guarded.command))
+            return
+        r = self.calibration.answered  # fitting
+        if r is None:
+            return
+        if r.adopted:
+            self.end_calibration(OK, "calibration sweep: controlling on the fitted tubes")
+        elif np.isfinite(r.median_calibrated):
+            self.end_calibration(OK, f"calibration sweep: the description kept (held-out median error "
+                                     f"{r.median_nominal * 1e3:.3f} mm with it, {r.median_calibrated * 1e3:.3f} mm "
+                                     "fitted: not better enough)")
+        else:
+            self.end_calibration(WARN, f"calibration sweep: no fit ({r.message}); the description kept")
+
+    def end_calibration(self, level: int, text: str) -> None:
+        """Back to tracking (the newest target, if any) after a calibration sweep, and say how it ended."""
+        self.sweep_phase, self.sweep_run = None, None
+        self.tracker.controller.reset()  # its plans and memory are of where the robot was before the sweep
+        self.steps_on_target, self.count_anchor, self.acted_target = 0, None, None
+        self.state = IDLE if self.target is None else TRACKING
+        self.answered = True
+        self.calibration_outcome = text
+        self.report(level, text)
+
     def adopt(self, fit) -> None:
         """Control on fitted tubes (an online calibration's Adoption; None: nothing new): the model, the
         controller's plans, the tip input's model and the guard's branch all move to them."""
@@ -405,7 +530,8 @@ class PolicyNode(Node):
         if self.calibration is None:
             return {}
         c = self.calibration
-        return {"calibration": "fitted" if c.current is not None else "description",
+        now = f"sweep {self.sweep_phase}" if self.sweep_phase else "fitted" if c.current is not None else "description"
+        return {"calibration": now,
                 "calibration_poses": c.cal.n_samples, "calibration_fits": len(c.reports)}
 
     def destroy_node(self) -> None:

@@ -1,0 +1,193 @@
+"""A calibration sweep: poses the robot visits before it tracks, so that its tubes can be fitted first.
+
+Online calibration (ctr_policy.online_calibration) fits the tubes to the poses the robot happens to
+pass through. A teleoperated path passes through few (a circle is one loop of poses), and until the
+first fit every move is planned on the datasheet tubes, whose folds are not the plant's: over DDS on
+the ±20 % Cosserat plant 1002 the circle lost the path near a fold the description puts elsewhere
+(docs/plant_and_model.md, "Over DDS on plants that differ"). A sweep instead visits seeded poses
+spread over the joint constraints, with the tubes' relative rotations within `max_relative`: near
+aligned tubes have one equilibrium that moves smoothly with the tube parameters (the fit's basin,
+OnlineCalibration.fit), and moderately wound ones make the torsional stiffnesses observable. Every
+move between two poses is the one the robot makes (each joint at most its per-step limit per
+command, rotations the short way) and is checked, before the sweep starts, to stay stable with a
+margin on an ensemble of plants ±20 % off the description: it must not snap the unknown plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ctr_description import Robot, constraints
+from ctr_sim.stability_guard import StabilityGuard
+
+
+class SweepError(RuntimeError):
+    """No sweep could be planned (what blocked it is in the message)."""
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def goal_near(robot: Robot, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """goal (..., n_joints) with its unbounded rotations moved by whole turns next to q's: the first such
+    tube the short way round, the others so that their rotations relative to it change by at most π.
+
+    The model takes relative rotations as the joints read them (unwrapped): a sweep that turned each
+    tube the short way on its own could wind one a whole turn against another, through the rotations
+    where tubes snap; with this, the relative rotations move monotonically between q's and goal's."""
+    q = np.asarray(q, dtype=float)
+    g = np.array(goal, dtype=float, copy=True)
+    a = robot.n_base_joints + robot.n_tubes + np.flatnonzero(constraints.unbounded_rotations(robot))
+    if a.size:
+        g[..., a[0]] = q[..., a[0]] + _wrap(g[..., a[0]] - q[..., a[0]])
+        for i in a[1:]:
+            rel_q, rel_g = q[..., i] - q[..., a[0]], g[..., i] - g[..., a[0]]
+            g[..., i] = g[..., a[0]] + rel_q + _wrap(rel_g - rel_q)
+    return g
+
+
+def step_toward(robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """One command from q towards goal (..., n_joints; rotations as goal_near places them): each joint
+    moves at most its per-step limit, the whole projected onto the joint constraints."""
+    q = np.asarray(q, dtype=float)
+    return constraints.project(robot, q + np.clip(goal_near(robot, q, goal) - q, -step, step))
+
+
+def _arrived(robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray, reach: float) -> np.ndarray:
+    """Whether each row of q is within `reach` per-step limits of its goal, joint by joint (...,) bool."""
+    return np.all(np.abs(goal_near(robot, q, goal) - q) <= reach * step, axis=-1)
+
+
+def relative_rotation(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """The largest rotation of one tube relative to another (rad, wrapped to [0, π]) per row (...,)."""
+    nb, n = robot.n_base_joints, robot.n_tubes
+    a = np.asarray(q, dtype=float)[..., nb + n:nb + 2 * n]
+    d = a[..., :, None] - a[..., None, :]
+    return np.max(np.abs((d + np.pi) % (2 * np.pi) - np.pi), axis=(-2, -1))
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The poses to visit in order (W, n_joints), the commands the whole sweep takes at the per-step
+    limits, and the least stability measure along it over the ensemble it was checked on."""
+
+    poses: np.ndarray
+    commands: int
+    stability: float
+    ensemble: int
+    margin: float
+
+
+def candidate_poses(robot: Robot, start: np.ndarray, n: int, max_relative: float,
+                    rng: np.random.Generator) -> np.ndarray:
+    """n feasible poses (n, n_joints): translations uniform over the constraints, the innermost tube's
+    rotation uniform, the others within ±max_relative of it; an RCM base stays where it is at start."""
+    nb, nt = robot.n_base_joints, robot.n_tubes
+    q = constraints.sample(robot, n, rng)
+    q[:, :nb] = start[:nb]
+    a0 = q[:, nb + nt]
+    for i in range(1, nt):
+        q[:, nb + nt + i] = a0 + rng.uniform(-max_relative, max_relative, n)
+    q = constraints.project(robot, q)
+    return q[relative_rotation(robot, q) <= max_relative + 1e-9]
+
+
+def simulate_moves(robot: Robot, start: np.ndarray, goals: np.ndarray, step: np.ndarray, guard: StabilityGuard,
+                   max_commands: int, reach: float = 0.25) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The robot's moves from start to each goal (M, n_joints) at the per-step limits, every command
+    checked by `guard` (cold at start). Returns, per goal: whether the whole move passed (M,) bool,
+    the commands it took (M,), and the least stability measure along it (M,)."""
+    M = len(goals)
+    q = np.repeat(np.asarray(start, dtype=float)[None], M, axis=0)
+    guard.reset()
+    ok = np.ones(M, dtype=bool)
+    commands = np.zeros(M, dtype=int)
+    least = np.full(M, np.inf)
+    for _ in range(max_commands):
+        moving = ok & ~_arrived(robot, q, goals, step, reach)
+        if not moving.any():
+            break
+        nxt = np.where(moving[:, None], step_toward(robot, q, goals, step), q)
+        frac, stab, _ = guard.fractions(q, nxt)
+        least = np.minimum(least, np.where(moving, stab, np.inf))
+        ok &= ~(moving & (frac < 1.0))
+        commands += moving & ok
+        q = np.where(ok[:, None], nxt, q)
+    ok &= _arrived(robot, q, goals, step, reach)
+    return ok, commands, least
+
+
+def plan_sweep(robot: Robot, start: np.ndarray, step: np.ndarray, poses: int = 20, max_relative: float = 1.5,
+               margin: float = 0.1, ensemble: int = 8, candidates: int = 12, max_commands: int = 150,
+               seed: int = 0) -> SweepPlan:
+    """`poses` poses from `start`, each move snap-free with `margin` on `ensemble` plants (the
+    description and ensemble - 1 seeded ones ±20 % off; StabilityGuard), chosen among `candidates`
+    fresh seeded ones per move (the first that passes: the sweep stays spread); SweepError if not
+    even the first move can be made safely. max_commands bounds one move (its per-step limits)."""
+    if poses < 1 or candidates < 1 or max_commands < 1:
+        raise ValueError(f"poses, candidates and max_commands must be >= 1, got {poses}, {candidates}, {max_commands}")
+    if not (np.isfinite(max_relative) and 0.0 < max_relative <= np.pi / 2):
+        # up to π/2, the relative rotations between two poses change by less than π (goal_near)
+        raise ValueError(f"max_relative must be in (0, π/2] rad, got {max_relative!r}")
+    step = np.asarray(step, dtype=float)
+    if step.shape != (robot.n_joints,) or not np.all(step > 0):
+        raise ValueError(f"step must be {robot.n_joints} positive per-step limits, got {step!r}")
+    start = constraints.project(robot, np.asarray(start, dtype=float))
+    rng = np.random.default_rng(seed)
+    guard = StabilityGuard(robot, margin, ensemble=ensemble)
+    chain, total, least = [], 0, np.inf
+    q = start
+    failures = 0
+    while len(chain) < poses and failures < 3:
+        goals = candidate_poses(robot, q, candidates, max_relative, rng)
+        ok, n_cmd, stab = simulate_moves(robot, q, goals, step, guard, max_commands)
+        if not ok.any():
+            failures += 1  # no candidate from here: try a fresh draw, then end the sweep where it is
+            continue
+        k = int(np.flatnonzero(ok)[0])
+        chain.append(goals[k])
+        total += int(n_cmd[k])
+        least = min(least, float(stab[k]))
+        q = goals[k]
+    if not chain:
+        raise SweepError(f"no snap-free move (margin {margin:g} on {ensemble} plants) from the current configuration "
+                         f"to any of {3 * candidates} calibration poses with relative rotations within "
+                         f"{max_relative:g} rad: move the robot nearer aligned tubes first")
+    return SweepPlan(np.array(chain), total, least, int(ensemble), float(margin))
+
+
+class SweepRun:
+    """Commands through a plan's poses: one step towards the current pose, the next once reached.
+
+    A move held by the node's guard for `patience` ticks skips its pose (the plant is not where the
+    plan thought); `skipped` counts those."""
+
+    def __init__(self, robot: Robot, plan: SweepPlan, step: np.ndarray, reach: float = 0.25, patience: int = 50):
+        self.robot, self.plan, self.step, self.reach, self.patience = robot, plan, np.asarray(step, float), reach, patience
+        self.index = 0
+        self.skipped = 0
+        self._held = 0
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.plan.poses)
+
+    def command(self, q: np.ndarray) -> np.ndarray | None:
+        """The next command from the measured joints q (None: the sweep is over)."""
+        while not self.done and _arrived(self.robot, q, self.plan.poses[self.index], self.step, self.reach):
+            self.index += 1
+            self._held = 0
+        if self.done:
+            return None
+        return step_toward(self.robot, q, self.plan.poses[self.index], self.step)
+
+    def held(self, fraction: float) -> None:
+        """What the guard let through of the last command (1: all); a pose held too long is skipped."""
+        self._held = self._held + 1 if fraction == 0.0 else 0
+        if self._held >= self.patience and not self.done:
+            self.index += 1
+            self.skipped += 1
+            self._held = 0
