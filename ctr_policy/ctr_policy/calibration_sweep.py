@@ -50,10 +50,19 @@ def goal_near(robot: Robot, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 
 def step_toward(robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """One command from q towards goal (..., n_joints; rotations as goal_near places them): each joint
-    moves at most its per-step limit, the whole projected onto the joint constraints."""
+    """One command from q along the straight joint-space line to goal (..., n_joints; rotations as
+    goal_near places them), as far as the per-step limits let every joint go, projected onto the
+    constraints. A straight line is the same path at any step (GRBL's G1 moves on it too), so a move
+    checked in coarse steps is the move the robot makes in fine ones."""
     q = np.asarray(q, dtype=float)
-    return constraints.project(robot, q + np.clip(goal_near(robot, q, goal) - q, -step, step))
+    d = goal_near(robot, q, goal) - q
+    scale = np.min(np.where(np.abs(d) > 0, step / np.maximum(np.abs(d), 1e-300), np.inf), axis=-1)
+    return constraints.project(robot, q + np.minimum(scale, 1.0)[..., None] * d)
+
+
+def move_time(robot: Robot, q: np.ndarray, goal: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """Seconds (...,) of the straight move from q to goal with each joint at most at `speed` (n_joints,)."""
+    return np.max(np.abs(goal_near(robot, q, goal) - q) / speed, axis=-1)
 
 
 def _arrived(robot: Robot, q: np.ndarray, goal: np.ndarray, step: np.ndarray, reach: float) -> np.ndarray:
@@ -71,11 +80,13 @@ def relative_rotation(robot: Robot, q: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SweepPlan:
-    """The poses to visit in order (W, n_joints), the commands the whole sweep takes at the per-step
-    limits, and the least stability measure along it over the ensemble it was checked on."""
+    """The poses to visit in order (W, n_joints), from where; the seconds the whole sweep takes at the
+    speeds it was planned for, and the least stability measure along it over the ensemble it was
+    checked on (with `margin`)."""
 
+    start: np.ndarray
     poses: np.ndarray
-    commands: int
+    seconds: float
     stability: float
     ensemble: int
     margin: float
@@ -121,12 +132,13 @@ def simulate_moves(robot: Robot, start: np.ndarray, goals: np.ndarray, step: np.
 
 
 def plan_sweep(robot: Robot, start: np.ndarray, step: np.ndarray, poses: int = 20, max_relative: float = 1.5,
-               margin: float = 0.1, ensemble: int = 8, candidates: int = 12, max_commands: int = 150,
-               seed: int = 0) -> SweepPlan:
+               margin: float = 0.1, ensemble: int = 8, candidates: int = 12, speed: np.ndarray | None = None,
+               max_commands: int = 400, seed: int = 0) -> SweepPlan:
     """`poses` poses from `start`, each move snap-free with `margin` on `ensemble` plants (the
-    description and ensemble - 1 seeded ones ±20 % off; StabilityGuard), chosen among `candidates`
-    fresh seeded ones per move (the first that passes: the sweep stays spread); SweepError if not
-    even the first move can be made safely. max_commands bounds one move (its per-step limits)."""
+    description and ensemble - 1 seeded ones ±20 % off; StabilityGuard), checked every `step` (the
+    guard's resolution, n_joints). Each is the quickest to reach at `speed` (n_joints; default: one
+    step per second) of `candidates` fresh seeded ones that pass; SweepError if not even the first
+    move can be made safely. max_commands bounds one move, in steps."""
     if poses < 1 or candidates < 1 or max_commands < 1:
         raise ValueError(f"poses, candidates and max_commands must be >= 1, got {poses}, {candidates}, {max_commands}")
     if not (np.isfinite(max_relative) and 0.0 < max_relative <= np.pi / 2):
@@ -135,28 +147,30 @@ def plan_sweep(robot: Robot, start: np.ndarray, step: np.ndarray, poses: int = 2
     step = np.asarray(step, dtype=float)
     if step.shape != (robot.n_joints,) or not np.all(step > 0):
         raise ValueError(f"step must be {robot.n_joints} positive per-step limits, got {step!r}")
+    speed = step if speed is None else np.asarray(speed, dtype=float)
     start = constraints.project(robot, np.asarray(start, dtype=float))
     rng = np.random.default_rng(seed)
     guard = StabilityGuard(robot, margin, ensemble=ensemble)
-    chain, total, least = [], 0, np.inf
+    chain, total, least = [], 0.0, np.inf
     q = start
     failures = 0
     while len(chain) < poses and failures < 3:
         goals = candidate_poses(robot, q, candidates, max_relative, rng)
-        ok, n_cmd, stab = simulate_moves(robot, q, goals, step, guard, max_commands)
+        ok, _, stab = simulate_moves(robot, q, goals, step, guard, max_commands)
         if not ok.any():
             failures += 1  # no candidate from here: try a fresh draw, then end the sweep where it is
             continue
-        k = int(np.flatnonzero(ok)[0])
+        t = np.where(ok, move_time(robot, q, goals, speed), np.inf)
+        k = int(np.argmin(t))
         chain.append(goals[k])
-        total += int(n_cmd[k])
+        total += float(t[k])
         least = min(least, float(stab[k]))
         q = goals[k]
     if not chain:
         raise SweepError(f"no snap-free move (margin {margin:g} on {ensemble} plants) from the current configuration "
                          f"to any of {3 * candidates} calibration poses with relative rotations within "
                          f"{max_relative:g} rad: move the robot nearer aligned tubes first")
-    return SweepPlan(np.array(chain), total, least, int(ensemble), float(margin))
+    return SweepPlan(start, np.array(chain), total, least, int(ensemble), float(margin))
 
 
 class SweepRun:

@@ -155,7 +155,7 @@ class PolicyNode(Node):
             self, "calibrate_on_start", False,
             description="run the calibration sweep (service calibrate) once joint_states and tip_pose first arrive")
         p["calibration_poses"] = declare(self, "calibration_poses", 20, minimum=1, maximum=200,
-                                         description="poses a calibration sweep visits (about 0.35 s each)")
+                                         description="poses a calibration sweep visits (on the rig about 1.3 s each)")
         p["calibration_max_relative"] = declare(
             self, "calibration_max_relative", 1.5, positive=True, maximum=float(np.pi / 2),
             description="largest rotation of one tube relative to another in a calibration sweep (rad)")
@@ -403,13 +403,13 @@ class PolicyNode(Node):
             return False, "no fresh joint_states and tip_pose: the sweep needs both (nothing was moved)"
         if self.calibration is None:  # online_calibration off: one fit, at the end of the sweep
             self.calibration = self.make_calibration(int(self.p["calibration_min_samples"]), 0)
-        q0, step = self.q.copy(), self.tracker.limits.step.copy()
+        q0, step, speed = self.q.copy(), self.tracker.limits.step.copy(), self.robot.velocity_limits.copy()
         poses, rel = int(self.p["calibration_poses"]), float(self.p["calibration_max_relative"])
 
         def plan() -> None:
             try:
                 self.sweep_result = plan_sweep(self.robot, q0, step, poses, rel, float(self.p["stability_margin"]),
-                                               SWEEP_ENSEMBLE)
+                                               SWEEP_ENSEMBLE, speed=speed)
             except (SweepError, ValueError) as exc:
                 self.sweep_result = exc
 
@@ -432,10 +432,12 @@ class PolicyNode(Node):
             if isinstance(plan, Exception):
                 self.end_calibration(ERROR, f"calibration sweep not run: {plan}")
                 return
-            self.sweep_run = SweepRun(self.robot, plan, self.tracker.limits.step)
+            # commands no further ahead than the robot moves in a period: the sweep's straight moves at its speed
+            step = np.minimum(self.tracker.limits.step, self.robot.velocity_limits * self.period)
+            self.sweep_run = SweepRun(self.robot, plan, step)
             self.sweep_phase = "moving"
-            self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses, {plan.commands} commands "
-                            f"(about {plan.commands * self.period:.0f} s), least stability {plan.stability:.2f}")
+            self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses (about {plan.seconds:.0f} s at the "
+                            f"robot's speed limits), least stability {plan.stability:.2f} on {plan.ensemble} plants")
         if self.sweep_phase == "moving":
             if not self.inputs_fresh():
                 return  # paused: nothing is commanded on stale readings
