@@ -110,3 +110,47 @@ def test_policy_node_calibrates_online_on_a_perturbed_cosserat_plant(ros):
     assert ros.wait_for(lambda: any(v.get("calibration") == "fitted" for _, v in notes), timeout=3)
     assert any("online calibration: controlling on fitted tubes" in t for t, _ in notes)
     assert commands and all(C.is_feasible(RIG, c) for c in commands)
+
+
+def test_policy_node_calibration_sweep_fits_a_perturbed_plant_before_it_tracks(ros):
+    """Service `calibrate` on a ±20 % Cosserat plant: the robot visits the sweep's poses (every command
+    feasible, no snap), targets sent meanwhile are held, the tubes are fitted, and then the newest target
+    is tracked on the fitted tubes."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+
+    plant = {"model": "cosserat", "perturb": 0.2, "perturb_seed": 1002}
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in plant.items()]))
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+        Parameter("policy", value="dls"), Parameter("model", value="cosserat"),
+        Parameter("calibration_poses", value=5)]))
+    probe = ros.node("sweep_probe")
+    pub = probe.create_publisher(PointStamped, "target", 10)
+    client = probe.create_client(Trigger, "calibrate")
+    states, notes, commands = [], [], []
+    probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: [
+        (states.append({v.key: v.value for v in s.values}.get("state")), notes.append(s.message))
+        for s in m.status if "policy" in s.name], 50)
+    probe.create_subscription(JointState, "joint_commands", lambda m: commands.append(np.array(m.position)), 100)
+    assert ros.wait_for(lambda: pol.inputs_fresh() and client.service_is_ready(), timeout=20)
+    answer = client.call_async(Trigger.Request())
+    assert ros.wait_for(answer.done, timeout=10) and answer.result().success, answer.result()
+    again = client.call_async(Trigger.Request())
+    assert ros.wait_for(again.done, timeout=10)
+    assert not again.result().success and "already calibrating" in again.result().message
+    goal = plant_target(sim, 4)
+    m = PointStamped()
+    m.header.frame_id = "ctr_base"
+    m.header.stamp = probe.get_clock().now().to_msg()
+    m.point.x, m.point.y, m.point.z = (float(v) for v in goal)
+    pub.publish(m)  # sent while the sweep runs: held until it ends
+    assert ros.wait_for(lambda: pol.sweep_phase == "moving", timeout=30)
+    assert ros.wait_for(lambda: pol.sweep_phase is None, timeout=120), pol.sweep_phase
+    assert pol.calibration.current is not None, pol.calibration_outcome
+    assert pol.tracker.model.robot is pol.calibration.current
+    assert "controlling on the fitted tubes" in pol.calibration_outcome
+    assert "calibrating" in states and any("calibration sweep: visiting 5 poses" in t for t in notes)
+    assert len(commands) > 100 and all(C.is_feasible(RIG, c) for c in commands)
+    assert sim.counts["snaps"] == 0
+    assert ros.wait_for(lambda: np.linalg.norm(sim.model.tip_position(sim.q) - goal) < 1e-4, timeout=20)

@@ -174,16 +174,20 @@ def plan_sweep(robot: Robot, start: np.ndarray, step: np.ndarray, poses: int = 2
 
 
 class SweepRun:
-    """Commands through a plan's poses: one step towards the current pose, the next once reached.
+    """Commands through a plan's poses: one step along the line towards the current pose, the next once
+    reached.
 
-    A move held by the node's guard for `patience` ticks skips its pose (the plant is not where the
-    plan thought); `skipped` counts those."""
+    Each step goes on from the last command sent while the measured joints are within two steps of it
+    (a reading a period old would otherwise halve the speed), else from the measured joints. A pose
+    the node's guard holds for `patience` ticks is skipped (the plant is not where the plan thought);
+    `skipped` counts those."""
 
     def __init__(self, robot: Robot, plan: SweepPlan, step: np.ndarray, reach: float = 0.25, patience: int = 50):
         self.robot, self.plan, self.step, self.reach, self.patience = robot, plan, np.asarray(step, float), reach, patience
         self.index = 0
         self.skipped = 0
         self._held = 0
+        self._sent: np.ndarray | None = None
 
     @property
     def done(self) -> bool:
@@ -191,15 +195,20 @@ class SweepRun:
 
     def command(self, q: np.ndarray) -> np.ndarray | None:
         """The next command from the measured joints q (None: the sweep is over)."""
-        while not self.done and _arrived(self.robot, q, self.plan.poses[self.index], self.step, self.reach):
+        q = np.asarray(q, dtype=float)
+        near = self._sent is not None and np.all(np.abs(self._sent - q) <= 2.0 * self.step)
+        base = self._sent if near else q
+        while not self.done and _arrived(self.robot, base, self.plan.poses[self.index], self.step, self.reach):
             self.index += 1
             self._held = 0
         if self.done:
             return None
-        return step_toward(self.robot, q, self.plan.poses[self.index], self.step)
+        return step_toward(self.robot, base, self.plan.poses[self.index], self.step)
 
-    def held(self, fraction: float) -> None:
-        """What the guard let through of the last command (1: all); a pose held too long is skipped."""
+    def sent(self, command: np.ndarray, fraction: float = 1.0) -> None:
+        """What went out for the last command and how much of it the guard let through (1: all); a pose
+        held (0) for `patience` ticks in a row is skipped."""
+        self._sent = np.asarray(command, dtype=float).copy()
         self._held = self._held + 1 if fraction == 0.0 else 0
         if self._held >= self.patience and not self.done:
             self.index += 1

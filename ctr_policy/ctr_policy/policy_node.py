@@ -449,12 +449,13 @@ class PolicyNode(Node):
                                 f"tubes to {self.calibration.cal.n_samples} poses")
                 return
             guarded = self.guard.check_path(self.q, cmd)
-            self.sweep_run.held(guarded.fraction)
             if guarded.limited:
                 self.limited_commands += 1
                 if not self.notes:
                     self.notes.append((WARN, f"calibration sweep: stability guard: {guarded.reason}"))
-            self.publish_command(project(self.robot, guarded.command))
+            sent = project(self.robot, guarded.command)
+            self.sweep_run.sent(sent, guarded.fraction)
+            self.publish_command(sent)
             return
         r = self.calibration.answered  # fitting
         if r is None:
