@@ -12,8 +12,15 @@ from hypothesis import strategies as st
 
 from ctr_description import load_robot
 from ctr_description.constraints import is_feasible, project, sample
-from ctr_policy.calibration_sweep import (SweepError, SweepPlan, SweepRun, goal_near, plan_sweep, relative_rotation,
-                                          step_toward)
+from ctr_policy.calibration_sweep import (
+    SweepError,
+    SweepPlan,
+    SweepRun,
+    goal_near,
+    plan_sweep,
+    relative_rotation,
+    step_toward,
+)
 from ctr_policy.online_calibration import BackgroundCalibration
 from ctr_sim.kinematics import Cosserat
 from ctr_sim.plant import perturbed_robot
@@ -142,3 +149,43 @@ def test_plan_sweep_refuses_what_it_cannot_do():
         plan_sweep(RIG, HOME, CHECK, max_relative=2.0)
     with pytest.raises(ValueError, match="step"):
         plan_sweep(RIG, HOME, CHECK[:3])
+
+
+def test_a_calibrated_controller_acts_on_the_fitted_tubes():
+    from ctr_policy.control_state import ControlLimits, ControlState
+    from ctr_policy.controllers import Controller
+    from ctr_policy.online_calibration import CalibratedController
+
+    class Recorder(Controller):
+        name = "recorder"
+
+        def __init__(self):
+            self.models, self.recalibrations = [], 0
+
+        def delta(self, state, model, limits):
+            self.models.append(model)
+            return np.zeros_like(state.q)
+
+        def recalibrated(self, table=None):
+            self.recalibrations += 1
+
+    fitted = perturbed_robot(RIG, 1002, 0.2)
+    inner = Recorder()
+    ctrl = CalibratedController(inner, fitted)
+    state = ControlState(HOME[None], np.zeros((1, 3)), np.zeros((1, 3)))
+    for _ in range(2):
+        ctrl.delta(state, Cosserat(RIG, warm_start=False), ControlLimits(RIG, CHECK))
+    assert all(m.robot is fitted and m.name == "cosserat" for m in inner.models)
+    assert inner.recalibrations == 1  # once, when it first got the fitted model
+
+
+def test_ctr_eval_runs_the_sweep_on_the_plant_and_reports_the_fit():
+    from ctr_policy.evaluate import evaluate
+    from ctr_sim.plant import PlantSpec
+
+    out = evaluate(["dls"], ["targeting"], targets=4, seed=0, model="cosserat", progress=False, max_steps=60,
+                   plant=PlantSpec(perturb=0.2, perturb_seed=1002), calibration_sweep=6)
+    rep = out["results"]["calibration_sweep"]
+    assert rep["adopted"] and rep["poses"] == 6, rep
+    assert rep["median_fitted_m"] < 0.05 * rep["median_nominal_m"], rep
+    assert 0 < rep["samples"] <= rep["commands"] and rep["least_stability"] > 0.1

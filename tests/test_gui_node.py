@@ -282,6 +282,26 @@ def test_stop_and_arm_call_the_services_found(gui, ros, qtbot):
     qtbot.waitUntil(lambda: ("arm", False) in calls, timeout=5000)
 
 
+def test_calibrate_stops_the_gui_commands_and_calls_the_policy_nodes_service(gui, ros, qtbot):
+    app, probe = gui
+    calls = []
+
+    def on_calibrate(req, res):
+        calls.append("calibrate")
+        res.success, res.message = True, "calibration sweep: planning"
+        return res
+
+    assert not app.window.btn_calibrate.isEnabled()  # nothing to call yet
+    app.window.cart.follow.setChecked(True)
+    probe.node.create_service(Trigger, "fake_policy/calibrate", on_calibrate)
+    qtbot.waitUntil(lambda: app.window.btn_calibrate.isEnabled(), timeout=5000)
+    assert "/fake_policy/calibrate" in app.window.btn_calibrate.toolTip()
+    app.window.btn_calibrate.click()
+    qtbot.waitUntil(lambda: calls == ["calibrate"], timeout=5000)
+    qtbot.waitUntil(lambda: "ok calibration sweep: planning" in app.window.msg.text(), timeout=5000)
+    assert not app.window.cart.follow.isChecked()  # the sweep moves the robot, not the GUI
+
+
 def test_screenshot_writes_a_png_of_the_window(ros_env, tmp_path):
     out = tmp_path / "gui.png"
     gui_node = Path(sys.executable).with_name("gui_node")

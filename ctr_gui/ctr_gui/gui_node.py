@@ -7,7 +7,8 @@ publishes `joint_commands` (sensor_msgs/JointState, SI, throttled, on change, an
 `target` (geometry_msgs/PointStamped, m, in ctr_base, or rcm for a robot on an RCM base) and
 `/diagnostics`; subscribes `joint_states`, `tip_pose`, `backbone`, `target` (drawn, from any
 source) and `/diagnostics`. Stop calls every std_srvs/Trigger service named `stop` under the
-namespace; Arm/Disarm calls the std_srvs/SetBool services named `arm`. Parameters: `robot`,
+namespace; Arm/Disarm calls the std_srvs/SetBool services named `arm`; Calibrate the std_srvs/Trigger
+services named `calibrate` (policy_node's calibration sweep; the GUI stops its own commands first). Parameters: `robot`,
 `model` (for the workspace), `max_rate` (Hz, 30), `check_workspace` (true), `frame_id` (the
 robot's tip frame: ctr_base, or rcm), `keepalive_period` (s, 0.2; 0 = off).
 
@@ -162,6 +163,16 @@ def _make_node_class():
             self.get_logger().warning(f"STOP pressed: calling {names or 'no stop services (none found)'}")
             return names
 
+        def calibrate_services(self) -> list[str]:
+            return self._find_services("calibrate", "std_srvs/srv/Trigger")
+
+        def call_calibrate(self) -> list[str]:
+            names = self.calibrate_services()
+            for name in names:
+                fut = self._client(Trigger, name).call_async(Trigger.Request())
+                fut.add_done_callback(lambda f, n=name: self._service_done(n, f))
+            return names
+
         def call_arm(self, on: bool) -> list[str]:
             names = self.arm_services()
             for name in names:
@@ -227,6 +238,7 @@ def _make_node_class():
         def _discover(self) -> None:
             if self.window is not None:
                 self.window.set_arm_available(self.arm_services())
+                self.window.set_calibrate_available(self.calibrate_services())
 
         def _publish_diagnostics(self) -> None:
             level, text = self.last_problem

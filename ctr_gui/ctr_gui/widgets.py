@@ -52,6 +52,10 @@ class Backend(Protocol):
 
     def arm_services(self) -> list[str]: ...
 
+    def call_calibrate(self) -> list[str]: ...
+
+    def calibrate_services(self) -> list[str]: ...
+
     def report(self, level: str, text: str) -> None: ...
 
 
@@ -390,8 +394,11 @@ class MainWindow(QMainWindow):
         self.btn_arm.setCheckable(True)
         self.btn_arm.setEnabled(False)
         self.btn_arm.setToolTip("no 'arm' service (std_srvs/SetBool) found")
+        self.btn_calibrate = QPushButton("Calibrate")
+        self.btn_calibrate.setEnabled(False)
+        self.btn_calibrate.setToolTip("no 'calibrate' service (std_srvs/Trigger; policy_node) found")
         for b, name in ((self.btn_home, "home"), (self.btn_random, "random"), (self.btn_sync, "sync"),
-                        (self.btn_stop, "stop"), (self.btn_arm, "arm")):
+                        (self.btn_stop, "stop"), (self.btn_arm, "arm"), (self.btn_calibrate, "calibrate")):
             b.setObjectName(f"btn_{name}")
             buttons.addWidget(b)
         self.btn_home.clicked.connect(lambda: self._set_all(self.state.home(), "home"))
@@ -400,6 +407,7 @@ class MainWindow(QMainWindow):
         self.btn_sync.clicked.connect(self._sync)
         self.btn_stop.clicked.connect(self._stop)
         self.btn_arm.toggled.connect(self._arm)
+        self.btn_calibrate.clicked.connect(self._calibrate)
 
         left = QVBoxLayout()
         left.addWidget(self.joints)
@@ -481,6 +489,23 @@ class MainWindow(QMainWindow):
         self.btn_arm.setText("Disarm" if on else "Arm")
         self.message(f"{'arm' if on else 'disarm'}: called {', '.join(called) or 'nothing'}",
                      "info" if called else "error")
+
+    def _calibrate(self) -> None:
+        """Ask the policy node for a calibration sweep: it moves the robot itself, so the GUI's own
+        commands stop first (as on STOP: no keep-alive, follow mode off) and resume only on a new entry."""
+        self.cmd_throttle.reset()
+        self.target_throttle.reset()
+        self._last_sent = None
+        self.cart.follow.setChecked(False)
+        called = self.backend.call_calibrate()
+        self.message(f"calibrate: called {', '.join(called)}; the policy node moves the robot through its sweep"
+                     if called else "calibrate: no calibrate service found (is policy_node running?)",
+                     "info" if called else "error")
+
+    def set_calibrate_available(self, names: list[str]) -> None:
+        self.btn_calibrate.setEnabled(bool(names))
+        self.btn_calibrate.setToolTip(f"calls {', '.join(names)}: a calibration sweep, then the tubes fitted to it"
+                                      if names else "no 'calibrate' service (std_srvs/Trigger; policy_node) found")
 
     def _submit_command(self, q: np.ndarray) -> None:
         out = self.cmd_throttle.submit(q.copy(), time.monotonic())

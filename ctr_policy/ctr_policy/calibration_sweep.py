@@ -183,7 +183,8 @@ class SweepRun:
     `skipped` counts those."""
 
     def __init__(self, robot: Robot, plan: SweepPlan, step: np.ndarray, reach: float = 0.25, patience: int = 50):
-        self.robot, self.plan, self.step, self.reach, self.patience = robot, plan, np.asarray(step, float), reach, patience
+        self.robot, self.plan, self.step = robot, plan, np.asarray(step, dtype=float)
+        self.reach, self.patience = reach, patience
         self.index = 0
         self.skipped = 0
         self._held = 0
@@ -214,3 +215,43 @@ class SweepRun:
             self.index += 1
             self.skipped += 1
             self._held = 0
+
+
+def run_commands(robot: Robot, plan: SweepPlan, step: np.ndarray, max_commands: int = 100_000) -> np.ndarray:
+    """The commands (m, n_joints) that run `plan` from its start on a robot that follows them exactly."""
+    run, q, out = SweepRun(robot, plan, step), plan.start, []
+    while (c := run.command(q)) is not None and len(out) < max_commands:
+        run.sent(c)
+        out.append(c)
+        q = c
+    return np.array(out).reshape(-1, robot.n_joints)
+
+
+def calibrate_by_sweep(robot: Robot, model: str, plant_robot: Robot, plant_model: str, step: np.ndarray,
+                       poses: int = 20, tip_noise: float = 0.0, joint_noise: np.ndarray | None = None,
+                       seed: int = 0) -> tuple[Robot | None, dict]:
+    """A calibration sweep planned on `robot` and run on a simulated plant (its tubes `plant_robot`,
+    solved with `plant_model`, its tip and joints read with Gaussian noise), then the tubes fitted to
+    what was measured (OnlineCalibration). Returns the fitted robot (None: the fit was not better than
+    the description by OnlineCalibration.min_gain, or failed) and a report of the sweep and the fit."""
+    from ctr_sim.kinematics import make_model
+
+    from .online_calibration import OnlineCalibration
+
+    start = constraints.project(robot, robot.home_configuration)
+    plan = plan_sweep(robot, start, step, poses, seed=seed)
+    commands = run_commands(robot, plan, step)
+    rng = np.random.default_rng(seed + 1)
+    tips = make_model(plant_model, plant_robot).tip_position(commands) + rng.normal(0.0, tip_noise, (len(commands), 3))
+    q_read = commands + (0.0 if joint_noise is None else rng.normal(0.0, 1.0, commands.shape) * joint_noise)
+    cal = OnlineCalibration(robot, model, seed=seed)
+    cal.add(q_read, tips)
+    r, msg = cal.fit(seed=seed)
+    report = {"poses": len(plan.poses), "commands": len(commands), "samples": cal.n_samples,
+              "least_stability": plan.stability, "message": msg}
+    if r is None:
+        return None, {**report, "adopted": False}
+    adopted = cal.worth_adopting(r)
+    report.update(adopted=adopted, median_nominal_m=cal.median_error(robot, r.test),
+                  median_fitted_m=cal.median_error(r.robot, r.test))
+    return (r.robot if adopted else None), report

@@ -25,7 +25,8 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
              seed: int = 0, starts: int = 10, progress: bool = True, model: str | None = None,
              max_steps: int = 50, plant: PlantSpec | None = None, guard: float | None = None,
              guard_ensemble: int = 1, tip_input: str = "latest", tip_time_constant: float = 0.2,
-             calibrate_online: int | None = None, stop: float | None = None) -> dict[str, Any]:
+             calibrate_online: int | None = None, stop: float | None = None,
+             calibration_sweep: int | None = None) -> dict[str, Any]:
     """Metrics per controller and protocol, plus raw errors and paths for the plots.
 
     model: the controllers' kinematic model (e.g. 'cosserat') instead of the one the policy was trained on;
@@ -40,6 +41,9 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
     one step being one 100 Hz control period).
     calibrate_online: the controllers' tubes are fitted to the motion they observe, first after this
     many steps (ctr_policy.online_calibration); None: they keep the nominal description.
+    calibration_sweep: before any target, a calibration sweep of this many poses runs on the plant (as
+    policy_node's calibrate service does, ctr_policy.calibration_sweep) and every controller acts on the
+    tubes fitted to it, if the fit predicts held-out poses better than the description.
     """
     from tqdm import tqdm
 
@@ -52,6 +56,12 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
                                "controllers": {}}
     env = {"model": model} if model else None
     raw: dict[str, Any] = {}
+    fitted = None
+    if calibration_sweep is not None:
+        fitted, results["calibration_sweep"] = _sweep(controllers[0], policy, model, plant or PlantSpec(),
+                                                      calibration_sweep, seed)
+        if progress:
+            print(f"ctr-eval: calibration sweep: {results['calibration_sweep']}", file=sys.stderr)
     jobs = [(c, p) for c in controllers for p in protocol_names]
     for cname, pname in tqdm(jobs, desc="ctr-eval", disable=not progress):
         ctrl = make_controller(cname, policy)
@@ -65,6 +75,10 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
             from .online_calibration import CalibratingController
 
             ctrl = CalibratingController(ctrl, first_fit=calibrate_online)
+        elif fitted is not None:
+            from .online_calibration import CalibratedController
+
+            ctrl = CalibratedController(ctrl, fitted)
         t0 = time.perf_counter()
         entry = results["controllers"].setdefault(cname, {})
         if pname == "targeting":
@@ -88,6 +102,20 @@ def evaluate(controllers: list[str], protocol_names: list[str], policy: str | No
         if calibrate_online is not None:
             entry.setdefault("online_calibration", {})[pname] = [vars(f) for f in ctrl.reports]
     return {"results": results, "raw": raw}
+
+
+def _sweep(controller: str, policy: str | None, model: str | None, plant: PlantSpec, poses: int,
+           seed: int) -> tuple[Any, dict[str, Any]]:
+    """Run a calibration sweep on the plant and fit the controllers' tubes to it (calibrate_by_sweep)."""
+    from .calibration_sweep import calibrate_by_sweep
+    from .controllers import control_setup, controller_config
+
+    robot, m, limits = control_setup(controller_config(make_controller(controller, policy), model=model))
+    nb, n = robot.n_base_joints, robot.n_tubes
+    joint_noise = np.r_[np.zeros(nb), np.full(n, plant.translation_noise), np.full(n, plant.rotation_noise)]
+    fitted, report = calibrate_by_sweep(robot, m.name, plant.robot(robot), plant.model or m.name, limits.step, poses,
+                                        plant.tip_noise, joint_noise, seed)
+    return fitted, report
 
 
 def markdown(results: dict[str, Any]) -> str:
@@ -218,6 +246,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(the model's tip plus the low-passed measured offset)")
     ap.add_argument("--tip-time-constant", type=float, default=0.2,
                     help="model_offset: the offset's low-pass time constant (s; a step is 10 ms, policy_node's rate)")
+    ap.add_argument("--calibration-sweep", type=int, metavar="POSES",
+                    help="before the targets, run a calibration sweep of POSES poses on the plant and act on the "
+                         "tubes fitted to it (policy_node's calibrate service)")
     ap.add_argument("--calibrate-online", type=int, metavar="STEPS",
                     help="fit the controllers' tubes to the motion they observe, first after STEPS steps "
                          "(then every 30, three fits at most; the joint constraints stay)")
@@ -245,6 +276,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--tip-time-constant must be a finite number of seconds >= 0, got {args.tip_time_constant}")
     if args.calibrate_online is not None and args.calibrate_online < 1:
         ap.error(f"--calibrate-online must be >= 1 step, got {args.calibrate_online}")
+    if args.calibration_sweep is not None:
+        if args.calibration_sweep < 1:
+            ap.error(f"--calibration-sweep must be >= 1 pose, got {args.calibration_sweep}")
+        if args.calibrate_online is not None:
+            ap.error("--calibration-sweep and --calibrate-online are two ways of fitting the tubes: choose one")
     plant = PlantSpec(args.plant_model, args.perturb, args.perturb_seed, args.tip_noise, args.translation_noise,
                       args.rotation_noise, args.latency)
     try:
@@ -255,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                    max_steps=args.max_steps, plant=None if plant == PlantSpec() else plant, guard=args.guard,
                    guard_ensemble=args.guard_ensemble, tip_input=args.tip_input,
                    tip_time_constant=args.tip_time_constant, calibrate_online=args.calibrate_online,
-                   stop=args.stop)
+                   stop=args.stop, calibration_sweep=args.calibration_sweep)
     res = out["results"]
     md = markdown(res)
     print(md)

@@ -241,6 +241,26 @@ class CalibratingController(Controller):
         self._reset_state()
 
 
+class CalibratedController(Controller):
+    """Another controller on tubes calibrated before it runs (a calibration sweep's fit): it is handed
+    their model instead of the description's. Outermost, like CalibratingController."""
+
+    def __init__(self, inner: Controller, robot: Robot):
+        self.inner, self.robot = inner, robot
+        self.name, self.env_config = inner.name, inner.env_config
+        self.obs_tolerance, self.constrained = inner.obs_tolerance, inner.constrained
+        self._models: dict[str, KinematicModel] = {}
+
+    def delta(self, state: ControlState, model: KinematicModel, limits: ControlLimits) -> np.ndarray:
+        if model.name not in self._models:
+            self._models[model.name] = make_model(model.name, self.robot)
+            self.inner.recalibrated()
+        return self.inner.delta(state, self._models[model.name], limits)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
 @dataclass
 class Adoption:
     """A fit to control on: the model of the fitted tubes, its Cosserat workspace (None on other models:
@@ -318,7 +338,8 @@ class BackgroundCalibration:
                 out = done
             elif done is not None:
                 self.reports.append(done)
-        due = len(self.reports) < self.max_fits and self.clock() >= self._next and self.cal.n_samples >= self.min_samples
+        due = (len(self.reports) < self.max_fits and self.clock() >= self._next
+               and self.cal.n_samples >= self.min_samples)
         if self._worker is None and ((self._requested and self.cal.n_samples >= 8) or due):
             if self._requested:
                 self._requested, self._request_index = False, len(self.reports)
