@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.parameter import Parameter
 
 from ctr_description import constraints as C
@@ -154,3 +154,40 @@ def test_policy_node_calibration_sweep_fits_a_perturbed_plant_before_it_tracks(r
     assert len(commands) > 100 and all(C.is_feasible(RIG, c) for c in commands)
     assert sim.counts["snaps"] == 0
     assert ros.wait_for(lambda: np.linalg.norm(sim.model.tip_position(sim.q) - goal) < 1e-4, timeout=20)
+
+
+def test_a_calibration_sweep_whose_robot_does_not_move_ends_with_an_error(ros):
+    """Fresh readings of a robot that ignores its commands (a disarmed rig): the sweep does not wait for
+    ever with the targets held; it ends, says why, and fits nothing."""
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+
+    from ctr_description.ros_common import joint_state
+    from ctr_sim.kinematics import Cosserat
+
+    pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
+        Parameter("policy", value="dls"), Parameter("model", value="cosserat"), Parameter("calibration_poses", value=3)]))
+    probe = ros.node("still_robot")
+    js = probe.create_publisher(JointState, "joint_states", 10)
+    tp = probe.create_publisher(PoseStamped, "tip_pose", 10)
+    home = C.project(RIG, RIG.home_configuration)
+    tip = Cosserat(RIG, warm_start=False).tip_position(home[None])[0]
+
+    def publish() -> None:
+        now = probe.get_clock().now().to_msg()
+        js.publish(joint_state(RIG, now, home))
+        m = PoseStamped()
+        m.header.stamp, m.header.frame_id = now, "ctr_base"
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in tip)
+        m.pose.orientation.w = 1.0
+        tp.publish(m)
+
+    probe.create_timer(0.02, publish)
+    client = probe.create_client(Trigger, "calibrate")
+    assert ros.wait_for(lambda: pol.inputs_fresh() and client.service_is_ready(), timeout=20)
+    answer = client.call_async(Trigger.Request())
+    assert ros.wait_for(answer.done, timeout=10) and answer.result().success
+    assert ros.wait_for(lambda: pol.sweep_phase == "moving", timeout=30)
+    assert ros.wait_for(lambda: pol.sweep_phase is None, timeout=15)
+    assert "has not followed its commands" in pol.calibration_outcome
+    assert pol.calibration.current is None and pol.state == "idle"

@@ -54,6 +54,7 @@ from .tip_estimator import TIP_INPUTS, TipInput
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
 CALIBRATING = "calibrating"
 SWEEP_ENSEMBLE = 8  # plants a calibration sweep's moves are checked on (the tubes are not known yet)
+SWEEP_STALL_S = 3.0  # a sweep whose robot has not moved for this long ends (disarmed, or held by something else)
 OVERRUN_PERIODS = 5  # a tick whose controller took longer than this many periods is reported
 
 
@@ -166,6 +167,7 @@ class PolicyNode(Node):
         self.sweep_run = None
         self.sweep_worker = None
         self.sweep_result = None
+        self.sweep_moved: tuple[np.ndarray, float] | None = None  # joints when they last moved, and when
         self.sweep_started = False
         self.calibration_outcome = ""  # how the last calibration sweep ended
         self.p = p
@@ -435,12 +437,20 @@ class PolicyNode(Node):
             # commands no further ahead than the robot moves in a period: the sweep's straight moves at its speed
             step = np.minimum(self.tracker.limits.step, self.robot.velocity_limits * self.period)
             self.sweep_run = SweepRun(self.robot, plan, step)
+            self.sweep_moved = (self.q.copy(), time.monotonic())
             self.sweep_phase = "moving"
             self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses (about {plan.seconds:.0f} s at the "
                             f"robot's speed limits), least stability {plan.stability:.2f} on {plan.ensemble} plants")
         if self.sweep_phase == "moving":
             if not self.inputs_fresh():
                 return  # paused: nothing is commanded on stale readings
+            last_q, since = self.sweep_moved
+            if np.any(np.abs(self.q - last_q) > 0.5 * self.sweep_run.step):
+                self.sweep_moved = (self.q.copy(), time.monotonic())
+            elif time.monotonic() - since > SWEEP_STALL_S:
+                self.end_calibration(ERROR, f"calibration sweep aborted: the robot has not followed its commands for "
+                                            f"{SWEEP_STALL_S:g} s (is it armed?); nothing fitted, the description kept")
+                return
             cmd = self.sweep_run.command(self.q)
             if cmd is None:
                 self.sweep_phase = "fitting"
