@@ -166,7 +166,8 @@ def test_a_calibration_sweep_whose_robot_does_not_move_ends_with_an_error(ros):
     from ctr_sim.kinematics import Cosserat
 
     pol = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
-        Parameter("policy", value="dls"), Parameter("model", value="cosserat"), Parameter("calibration_poses", value=3)]))
+        Parameter("policy", value="dls"), Parameter("model", value="cosserat"),
+        Parameter("calibration_poses", value=3)]))
     probe = ros.node("still_robot")
     js = probe.create_publisher(JointState, "joint_states", 10)
     tp = probe.create_publisher(PoseStamped, "tip_pose", 10)
