@@ -253,14 +253,19 @@ def test_cartesian_workspace_feedback(gui, qtbot):
     assert cart.reach.text() == "workspace: reachable"
 
 
+def _trigger_server(calls: list, name: str, message: str):
+    """A std_srvs/Trigger callback that records its calls under `name` and answers `message`."""
+    def on_call(req, res):
+        calls.append(name)
+        res.success, res.message = True, message
+        return res
+    return on_call
+
+
 def test_stop_and_arm_call_the_services_found(gui, ros, qtbot):
     app, probe = gui
     calls = []
-
-    def on_stop(req, res):
-        calls.append("stop")
-        res.success, res.message = True, "stopped"
-        return res
+    on_stop = _trigger_server(calls, "stop", "stopped")
 
     def on_arm(req, res):
         calls.append(("arm", req.data))
@@ -285,12 +290,7 @@ def test_stop_and_arm_call_the_services_found(gui, ros, qtbot):
 def test_calibrate_stops_the_gui_commands_and_calls_the_policy_nodes_service(gui, ros, qtbot):
     app, probe = gui
     calls = []
-
-    def on_calibrate(req, res):
-        calls.append("calibrate")
-        res.success, res.message = True, "calibration sweep: planning"
-        return res
-
+    on_calibrate = _trigger_server(calls, "calibrate", "calibration sweep: planning")
     assert not app.window.btn_calibrate.isEnabled()  # nothing to call yet
     app.window.cart.follow.setChecked(True)
     probe.node.create_service(Trigger, "fake_policy/calibrate", on_calibrate)
