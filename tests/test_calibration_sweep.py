@@ -39,7 +39,6 @@ def sweep() -> tuple[SweepPlan, np.ndarray]:
     run, q, out = SweepRun(RIG, plan, FINE), HOME, []
     while (c := run.command(q)) is not None:
         out.append(c)
-        run.sent(c)
         q = c
         assert len(out) < 20_000
     return plan, np.array(out)
@@ -59,18 +58,17 @@ def test_a_sweep_stays_feasible_within_its_step_and_relative_rotations(sweep):
     assert np.ptp(commands[:, :3], axis=0).min() > 5e-3
 
 
-def test_a_sweep_goes_on_from_its_last_command_while_the_reading_lags():
-    """A joint reading one period old: the next step goes on from the command sent, so the sweep keeps
-    the robot's full speed; a reading far from it (the robot was moved) is where the next step starts."""
+def test_a_sweep_leads_late_readings_by_its_lead_along_the_line():
+    """Each command lies `lead` ahead of the measured joints on the line to the pose (a robot whose
+    readings come late still moves at full speed), and a pose counts as reached within `reach`."""
     plan = plan_sweep(RIG, HOME, CHECK, poses=1, seed=2)
-    run = SweepRun(RIG, plan, FINE)
-    c1 = run.command(HOME)
-    run.sent(c1)
-    c2 = run.command(HOME)  # the reading has not caught up yet
-    assert np.allclose(c2 - c1, c1 - HOME, atol=1e-12)
-    far = project(RIG, HOME + np.r_[0.0, 0.0, 0.0, 0.3, 0.3, 0.3])
-    c3 = run.command(far)
-    assert np.all(np.abs(c3 - far) <= FINE + 1e-12)
+    lead = RIG.velocity_limits * 0.3
+    run = SweepRun(RIG, plan, lead, reach=FINE)
+    c = run.command(HOME)
+    d = goal_near(RIG, HOME, plan.poses[0]) - HOME
+    assert np.isclose(np.max(np.abs(c - HOME) / lead), 1.0) and np.allclose(c - HOME, d * ((c - HOME)[0] / d[0]))
+    near = plan.poses[0] + 0.5 * FINE
+    assert run.command(near) is None and run.done  # within reach: the last pose is done
 
 
 @pytest.mark.parametrize("plant_seed", [1002, 1004])
@@ -135,10 +133,10 @@ def test_a_pose_the_guard_holds_is_skipped_after_patience():
     run = SweepRun(RIG, plan, FINE, patience=3)
     for _ in range(3):
         run.command(HOME)
-        run.sent(HOME, 0.0)  # held where it is
+        run.sent(0.0)  # held where it is
     assert run.index == 1 and run.skipped == 1
     c = run.command(HOME)
-    run.sent(c, 0.5)
+    run.sent(0.5)
     assert run.index == 1 and np.all(np.abs(c - HOME) <= FINE + 1e-12)
 
 

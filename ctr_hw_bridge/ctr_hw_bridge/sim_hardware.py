@@ -14,9 +14,10 @@ processes, listed by `rig`:
   boards, ``tracker_node`` on the Aurora (registration file matching the placement), ``policy_node``
   closing the loop on the tracked ``/tip_pose``.
 
-`run` starts them as processes, homes and arms the bridge through its services, sends targets the
-plant can reach (its own forward kinematics of random feasible poses) and measures the *true*
-tip's error; `main` prints it.
+`run` starts them as processes, homes and arms the bridge through its services, optionally calibrates
+(``--calibrate``: policy_node's ``calibrate`` service, a sweep through the bridge and the tracker,
+then the tubes fitted to it), sends targets the plant can reach (its own forward kinematics of
+random feasible poses) and measures the *true* tip's error; `main` prints it.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class RigOptions:
     mode: str = "hybrid"
     stability_guard: bool = True  # policy_node's Cosserat snap guard (conservative on a CC plant, which cannot snap)
     links: str = "/tmp/ctr_sim_hardware"
+    calibrate: bool = False  # after homing and arming, policy_node's calibration sweep before the targets
 
 
 def registration_file(links: str | Path) -> Path:
@@ -203,6 +205,7 @@ def run(o: RigOptions, targets: np.ndarray, *, settle: float = 8.0, tolerance: f
     log_dir = log_dir or Path(o.links) / "logs"
     chain = Chain(rig(o), log_dir, env)
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseStamped
     from std_srvs.srv import SetBool, Trigger
 
@@ -223,6 +226,14 @@ def run(o: RigOptions, targets: np.ndarray, *, settle: float = 8.0, tolerance: f
 
     node.create_subscription(PoseStamped, "/true_tip_pose", keep(true_tip), 50)
     node.create_subscription(PoseStamped, "/tip_pose", keep(tracked), 50)
+    policy_diag: dict = {}  # the policy node's latest diagnostics: message and key values
+
+    def on_diag(m: DiagnosticArray) -> None:
+        for st in m.status:
+            if st.name.startswith("ctr_policy"):
+                policy_diag.update({v.key: v.value for v in st.values}, message=st.message)
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     target_pub = node.create_publisher(PointStamped, "/target", 10)
 
     def spin_for(seconds: float) -> None:
@@ -268,6 +279,23 @@ def run(o: RigOptions, targets: np.ndarray, *, settle: float = 8.0, tolerance: f
                                    f"tracked tips: {len(tracked)}; logs {log_dir})")
             spin_for(0.2)
         spin_for(1.0)
+        if o.calibrate:
+            t_cal = time.monotonic()
+            r = call(Trigger, "/calibrate", Trigger.Request(), 30.0)
+            if not r.success:
+                raise RuntimeError(f"calibration refused: {r.message}")
+            say(f"calibrating: {r.message}")
+            end = time.monotonic() + 300.0
+            spin_for(1.5)
+            while str(policy_diag.get("calibration", "")).startswith("sweep"):
+                if time.monotonic() > end or chain.dead():
+                    raise RuntimeError(f"the calibration sweep did not end (exited: {chain.dead() or 'none'}; "
+                                       f"logs {log_dir})")
+                spin_for(0.2)
+            out["calibration"] = {"seconds": time.monotonic() - t_cal, "result": policy_diag.get("calibration"),
+                                  "message": policy_diag.get("message", "")}
+            say(f"calibrated in {out['calibration']['seconds']:.1f} s: {out['calibration']['result']} "
+                f"({out['calibration']['message']})")
         for k, target in enumerate(np.asarray(targets, float)):
             msg = PointStamped()
             msg.header.frame_id = "ctr_base"
@@ -324,10 +352,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stability-guard", choices=("true", "false"), default="true",
                     help="policy_node's Cosserat snap guard")
     ap.add_argument("--links", default=None, help="folder for the pseudo-terminal links and logs (default: a temp dir)")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="after homing and arming, run policy_node's calibration sweep before the targets")
     args = ap.parse_args(argv)
     links = args.links or tempfile.mkdtemp(prefix="ctr_sim_hw_")
     o = RigOptions(perturb=args.perturb, perturb_seed=args.perturb_seed, noise_mm=args.noise_mm,
-                   policy=args.policy, mode=args.mode, stability_guard=args.stability_guard == "true", links=links)
+                   policy=args.policy, mode=args.mode, stability_guard=args.stability_guard == "true", links=links,
+                   calibrate=args.calibrate)
     try:
         res = run(o, plant_targets(o, args.targets, args.seed), settle=args.settle)
     except RuntimeError as exc:

@@ -174,21 +174,23 @@ def plan_sweep(robot: Robot, start: np.ndarray, step: np.ndarray, poses: int = 2
 
 
 class SweepRun:
-    """Commands through a plan's poses: one step along the line towards the current pose, the next once
-    reached.
+    """Commands through a plan's poses: a point `lead` (n_joints) ahead of the measured joints on the
+    line towards the current pose, the next pose once the joints are within `reach` (n_joints;
+    default a quarter of lead) of it.
 
-    Each step goes on from the last command sent while the measured joints are within two steps of it
-    (a reading a period old would otherwise halve the speed), else from the measured joints. A pose
-    the node's guard holds for `patience` ticks is skipped (the plant is not where the plan thought);
-    `skipped` counts those."""
+    A lead of a few tenths of a second of the robot's speed keeps it moving at that speed however
+    late its joint readings come (a rig's board reports its position some 0.1 s late: a command one
+    control period ahead of such a reading would crawl). A pose the node's guard holds for `patience`
+    ticks is skipped (the plant is not where the plan thought); `skipped` counts those."""
 
-    def __init__(self, robot: Robot, plan: SweepPlan, step: np.ndarray, reach: float = 0.25, patience: int = 50):
-        self.robot, self.plan, self.step = robot, plan, np.asarray(step, dtype=float)
-        self.reach, self.patience = reach, patience
+    def __init__(self, robot: Robot, plan: SweepPlan, lead: np.ndarray, reach: np.ndarray | None = None,
+                 patience: int = 50):
+        self.robot, self.plan, self.lead = robot, plan, np.asarray(lead, dtype=float)
+        self.reach = 0.25 * self.lead if reach is None else np.asarray(reach, dtype=float)
+        self.patience = patience
         self.index = 0
         self.skipped = 0
         self._held = 0
-        self._sent: np.ndarray | None = None
 
     @property
     def done(self) -> bool:
@@ -197,19 +199,16 @@ class SweepRun:
     def command(self, q: np.ndarray) -> np.ndarray | None:
         """The next command from the measured joints q (None: the sweep is over)."""
         q = np.asarray(q, dtype=float)
-        near = self._sent is not None and np.all(np.abs(self._sent - q) <= 2.0 * self.step)
-        base = self._sent if near else q
-        while not self.done and _arrived(self.robot, base, self.plan.poses[self.index], self.step, self.reach):
+        while not self.done and _arrived(self.robot, q, self.plan.poses[self.index], self.reach, 1.0):
             self.index += 1
             self._held = 0
         if self.done:
             return None
-        return step_toward(self.robot, base, self.plan.poses[self.index], self.step)
+        return step_toward(self.robot, q, self.plan.poses[self.index], self.lead)
 
-    def sent(self, command: np.ndarray, fraction: float = 1.0) -> None:
-        """What went out for the last command and how much of it the guard let through (1: all); a pose
-        held (0) for `patience` ticks in a row is skipped."""
-        self._sent = np.asarray(command, dtype=float).copy()
+    def sent(self, fraction: float = 1.0) -> None:
+        """How much of the last command the guard let through (1: all); a pose held (0) for `patience`
+        ticks in a row is skipped."""
         self._held = self._held + 1 if fraction == 0.0 else 0
         if self._held >= self.patience and not self.done:
             self.index += 1
@@ -218,10 +217,9 @@ class SweepRun:
 
 
 def run_commands(robot: Robot, plan: SweepPlan, step: np.ndarray, max_commands: int = 100_000) -> np.ndarray:
-    """The commands (m, n_joints) that run `plan` from its start on a robot that follows them exactly."""
+    """The commands (m, n_joints) that run `plan` from its start on a robot that reaches each at once."""
     run, q, out = SweepRun(robot, plan, step), plan.start, []
     while (c := run.command(q)) is not None and len(out) < max_commands:
-        run.sent(c)
         out.append(c)
         q = c
     return np.array(out).reshape(-1, robot.n_joints)

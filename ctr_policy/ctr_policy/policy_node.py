@@ -54,6 +54,7 @@ from .tip_estimator import TIP_INPUTS, TipInput
 IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached", "unreachable", "stale input"
 CALIBRATING = "calibrating"
 SWEEP_ENSEMBLE = 8  # plants a calibration sweep's moves are checked on (the tubes are not known yet)
+SWEEP_LEAD_S = 0.3  # how far ahead of the joint readings a sweep's command lies, in seconds of the robot's speed
 SWEEP_STALL_S = 3.0  # a sweep whose robot has not moved for this long ends (disarmed, or held by something else)
 OVERRUN_PERIODS = 5  # a tick whose controller took longer than this many periods is reported
 
@@ -168,6 +169,7 @@ class PolicyNode(Node):
         self.sweep_worker = None
         self.sweep_result = None
         self.sweep_moved: tuple[np.ndarray, float] | None = None  # joints when they last moved, and when
+        self.sweep_sent: np.ndarray | None = None  # the sweep's last command: where the commanded path goes on from
         self.sweep_started = False
         self.calibration_outcome = ""  # how the last calibration sweep ended
         self.p = p
@@ -434,10 +436,11 @@ class PolicyNode(Node):
             if isinstance(plan, Exception):
                 self.end_calibration(ERROR, f"calibration sweep not run: {plan}")
                 return
-            # commands no further ahead than the robot moves in a period: the sweep's straight moves at its speed
-            step = np.minimum(self.tracker.limits.step, self.robot.velocity_limits * self.period)
-            self.sweep_run = SweepRun(self.robot, plan, step)
-            self.sweep_moved = (self.q.copy(), time.monotonic())
+            # commands SWEEP_LEAD_S of the robot's speed ahead of its readings: it moves at that speed even
+            # where they come late (a rig's boards), each pose reached within a period's motion
+            v = self.robot.velocity_limits
+            self.sweep_run = SweepRun(self.robot, plan, v * SWEEP_LEAD_S, reach=v * self.period)
+            self.sweep_moved, self.sweep_sent = (self.q.copy(), time.monotonic()), None
             self.sweep_phase = "moving"
             self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses (about {plan.seconds:.0f} s at the "
                             f"robot's speed limits), least stability {plan.stability:.2f} on {plan.ensemble} plants")
@@ -445,7 +448,7 @@ class PolicyNode(Node):
             if not self.inputs_fresh():
                 return  # paused: nothing is commanded on stale readings
             last_q, since = self.sweep_moved
-            if np.any(np.abs(self.q - last_q) > 0.5 * self.sweep_run.step):
+            if np.any(np.abs(self.q - last_q) > self.sweep_run.reach):
                 self.sweep_moved = (self.q.copy(), time.monotonic())
             elif time.monotonic() - since > SWEEP_STALL_S:
                 self.end_calibration(ERROR, f"calibration sweep aborted: the robot has not followed its commands for "
@@ -458,14 +461,17 @@ class PolicyNode(Node):
                 self.report(OK, f"calibration sweep: done ({self.sweep_run.skipped} poses skipped); fitting the "
                                 f"tubes to {self.calibration.cal.n_samples} poses")
                 return
-            guarded = self.guard.check_path(self.q, cmd)
+            # the commanded path goes on from the last command (the guard follows its branch there), not from
+            # the late readings a lead ahead of which the commands lie
+            base = self.q if self.sweep_sent is None else self.sweep_sent
+            guarded = self.guard.check_path(base, cmd)
             if guarded.limited:
                 self.limited_commands += 1
                 if not self.notes:
                     self.notes.append((WARN, f"calibration sweep: stability guard: {guarded.reason}"))
-            sent = project(self.robot, guarded.command)
-            self.sweep_run.sent(sent, guarded.fraction)
-            self.publish_command(sent)
+            self.sweep_run.sent(guarded.fraction)
+            self.sweep_sent = project(self.robot, guarded.command)
+            self.publish_command(self.sweep_sent)
             return
         r = self.calibration.answered  # fitting
         if r is None:
