@@ -140,6 +140,27 @@ def test_a_pose_the_guard_holds_is_skipped_after_patience():
     assert run.index == 1 and np.all(np.abs(c - HOME) <= FINE + 1e-12)
 
 
+def test_a_robot_resting_short_of_a_pose_goes_on_to_the_next_one_only_when_near():
+    """A bridge that keeps a carriage clear of its switch stops the joints a fraction of a millimetre
+    short of a pose: after `settle` ticks at rest within `lead` of it, the next pose is commanded. A
+    robot at rest far from its pose (disarmed) is not passed through the plan."""
+    plan = plan_sweep(RIG, HOME, CHECK, poses=2, seed=1)
+    lead = RIG.velocity_limits * 0.3
+    short = plan.poses[0] + np.r_[2e-4, 0.0, 0.0, 0.0, 0.0, 0.0]  # 0.2 mm short: beyond reach, within lead
+    run = SweepRun(RIG, plan, lead, reach=FINE, settle=5)
+    for _ in range(5):
+        assert run.index == 0
+        run.command(short)
+    c = run.command(short)
+    assert run.index == 1 and run.short == 1 and run.skipped == 0
+    assert np.allclose(c, step_toward(RIG, short, plan.poses[1], lead))
+    far = SweepRun(RIG, plan, lead, reach=FINE, settle=5)
+    start = plan.poses[0] + 2.0 * lead  # at rest 2 leads away: not near enough to count
+    for _ in range(20):
+        far.command(start)
+    assert far.index == 0 and far.short == 0
+
+
 def test_plan_sweep_refuses_what_it_cannot_do():
     with pytest.raises(SweepError, match="no snap-free move"):
         plan_sweep(RIG, HOME, CHECK, poses=2, margin=1e6, candidates=2)

@@ -181,16 +181,21 @@ class SweepRun:
     A lead of a few tenths of a second of the robot's speed keeps it moving at that speed however
     late its joint readings come (a rig's board reports its position some 0.1 s late: a command one
     control period ahead of such a reading would crawl). A pose the node's guard holds for `patience`
-    ticks is skipped (the plant is not where the plan thought); `skipped` counts those."""
+    ticks is skipped (the plant is not where the plan thought); `skipped` counts those. A pose within
+    `lead` that the joints rest short of for `settle` ticks counts as reached where they stopped (a
+    rig's bridge keeps each carriage clear of its limit switch, fractions of a millimetre inside the
+    description's limits); `short` counts those."""
 
     def __init__(self, robot: Robot, plan: SweepPlan, lead: np.ndarray, reach: np.ndarray | None = None,
-                 patience: int = 50):
+                 patience: int = 50, settle: int = 50):
         self.robot, self.plan, self.lead = robot, plan, np.asarray(lead, dtype=float)
         self.reach = 0.25 * self.lead if reach is None else np.asarray(reach, dtype=float)
-        self.patience = patience
+        self.patience, self.settle = patience, settle
         self.index = 0
         self.skipped = 0
+        self.short = 0
         self._held = 0
+        self._rest: tuple[np.ndarray, int] | None = None  # where the joints came to rest, and for how many ticks
 
     @property
     def done(self) -> bool:
@@ -199,9 +204,16 @@ class SweepRun:
     def command(self, q: np.ndarray) -> np.ndarray | None:
         """The next command from the measured joints q (None: the sweep is over)."""
         q = np.asarray(q, dtype=float)
+        anchor, ticks = self._rest if self._rest is not None else (q, -1)
+        self._rest = (anchor, ticks + 1) if np.all(np.abs(q - anchor) <= self.reach) else (q, 0)
         while not self.done and _arrived(self.robot, q, self.plan.poses[self.index], self.reach, 1.0):
             self.index += 1
             self._held = 0
+        if (not self.done and self._rest[1] >= self.settle
+                and _arrived(self.robot, q, self.plan.poses[self.index], self.lead, 1.0)):
+            self.index += 1  # at rest short of a pose it was commanded to: as near as the robot goes
+            self.short += 1
+            self._held, self._rest = 0, None
         if self.done:
             return None
         return step_toward(self.robot, q, self.plan.poses[self.index], self.lead)

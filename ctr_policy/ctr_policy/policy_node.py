@@ -55,6 +55,7 @@ IDLE, TRACKING, REACHED, UNREACHABLE, STALE_INPUT = "idle", "tracking", "reached
 CALIBRATING = "calibrating"
 SWEEP_ENSEMBLE = 8  # plants a calibration sweep's moves are checked on (the tubes are not known yet)
 SWEEP_LEAD_S = 0.3  # how far ahead of the joint readings a sweep's command lies, in seconds of the robot's speed
+SWEEP_SETTLE_S = 0.5  # joints at rest this long short of a sweep's pose: as near as the robot goes
 SWEEP_STALL_S = 3.0  # a sweep whose robot has not moved for this long ends (disarmed, or held by something else)
 OVERRUN_PERIODS = 5  # a tick whose controller took longer than this many periods is reported
 
@@ -439,7 +440,8 @@ class PolicyNode(Node):
             # commands SWEEP_LEAD_S of the robot's speed ahead of its readings: it moves at that speed even
             # where they come late (a rig's boards), each pose reached within a period's motion
             v = self.robot.velocity_limits
-            self.sweep_run = SweepRun(self.robot, plan, v * SWEEP_LEAD_S, reach=v * self.period)
+            self.sweep_run = SweepRun(self.robot, plan, v * SWEEP_LEAD_S, reach=v * self.period,
+                                      settle=round(SWEEP_SETTLE_S / self.period))
             self.sweep_moved, self.sweep_sent = (self.q.copy(), time.monotonic()), None
             self.sweep_phase = "moving"
             self.report(OK, f"calibration sweep: visiting {len(plan.poses)} poses (about {plan.seconds:.0f} s at the "
@@ -458,8 +460,9 @@ class PolicyNode(Node):
             if cmd is None:
                 self.sweep_phase = "fitting"
                 self.calibration.request()
-                self.report(OK, f"calibration sweep: done ({self.sweep_run.skipped} poses skipped); fitting the "
-                                f"tubes to {self.calibration.cal.n_samples} poses")
+                run = self.sweep_run
+                self.report(OK, f"calibration sweep: done ({run.skipped} poses skipped, {run.short} reached short); "
+                                f"fitting the tubes to {self.calibration.cal.n_samples} poses")
                 return
             # the commanded path goes on from the last command (the guard follows its branch there), not from
             # the late readings a lead ahead of which the commands lie
