@@ -162,6 +162,7 @@ class PolicyNode(Node):
         p["calibration_max_relative"] = declare(
             self, "calibration_max_relative", 1.5, positive=True, maximum=float(np.pi / 2),
             description="largest rotation of one tube relative to another in a calibration sweep (rad)")
+        self.p = p
         self.calibration = None
         if p["online_calibration"]:
             self.calibration = self.make_calibration(int(p["calibration_min_samples"]), 3)
@@ -173,7 +174,6 @@ class PolicyNode(Node):
         self.sweep_sent: np.ndarray | None = None  # the sweep's last command: where the commanded path goes on from
         self.sweep_started = False
         self.calibration_outcome = ""  # how the last calibration sweep ended
-        self.p = p
         self.q: np.ndarray | None = None
         self.tip: np.ndarray | None = None
         self.q_time = self.tip_time = -1e9
