@@ -50,6 +50,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=50.0)
     ap.add_argument("--status-rate", type=float, default=10.0)
+    ap.add_argument("--stream-window", type=float, default=0.1, help="the bridge's block shaper window (s); 0 = off")
     args = ap.parse_args()
     robot = load_robot("rig_3tube")
     mapping = RigMapping(robot)
@@ -66,7 +67,7 @@ def main() -> int:
     rclpy.init(context=ctx)
     params = [Parameter("translation_port", value=f"{tmp}/translation"),
               Parameter("rotation_port", value=f"{tmp}/rotation"), Parameter("banner_timeout", value=0.3),
-              Parameter("status_rate", value=args.status_rate),
+              Parameter("status_rate", value=args.status_rate), Parameter("stream_window", value=args.stream_window),
               # the emulators power up 3 mm below the switches: a pose GRBL's Z-first homing keeps
               Parameter("allow_unverified_homing", value=True)]
     bridge = BridgeNode(context=ctx, parameter_overrides=params)

@@ -8,9 +8,10 @@ target `lead` mm ahead of its position as reported `latency` s earlier, along X,
 `jitter` (mm) across it on Y and Z, as a controller's steps jitter under tip noise. It prints the
 carriage's mean speed along X after the first second, against the board's 10 mm/s.
 
-`--min-segment S` holds back a block shorter than S seconds of motion while more than S seconds are
-queued (a coalescing rule the bridge could use). Run: ``.venv/bin/python bench/grbl_stream_speed.py
-[--seconds 4] [--min-segment 0 0.05]``.
+`--window W` puts the bridge's `BlockShaper` (``block_shaping.py``, the board client's rule) in
+front of the board: targets that would turn the queued path by more than `--max-turn` rad are
+merged over at most W seconds; W = 0 sends every target as it comes (the bridge before the
+shaper). Run: ``.venv/bin/python bench/grbl_stream_speed.py [--seconds 4] [--window 0 0.1]``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import argparse
 import numpy as np
 
 from ctr_description.loader import load_robot
+from ctr_hw_bridge.block_shaping import BlockShaper
+from ctr_hw_bridge.bridge import BoardTarget
 from ctr_hw_bridge.grbl_emulator import GrblEmulator
 from ctr_hw_bridge.grbl_protocol import RigMapping
 
@@ -28,8 +31,8 @@ PERIOD = 0.01  # the policy node's command period (s)
 FEED = 600.0  # mm/min: the rig's $110
 
 
-def follow_speed(lead: float, jitter: float, latency: float, min_segment: float = 0.0, seconds: float = 4.0,
-                 seed: int = 0) -> float:
+def follow_speed(lead: float, jitter: float, latency: float, window: float = 0.0, max_turn: float = 0.1,
+                 seconds: float = 4.0, seed: int = 0) -> float:
     """Mean speed (mm/s) along X of the translation board fed the stream described in the module doc."""
     clock = [0.0]
     emu = GrblEmulator(RigMapping(load_robot("rig_3tube")).expected_settings("translation"), clock=lambda: clock[0])
@@ -41,6 +44,7 @@ def follow_speed(lead: float, jitter: float, latency: float, min_segment: float 
     emu.take_output()
     rng = np.random.default_rng(seed)
     t0, sent, history = clock[0], np.array(emu.pos), []  # history: (time, position) per tick
+    shaper, half = BlockShaper(window, max_turn), {a: 0.5 / 400.0 for a in "XYZ"}
     per_command, lag = round(PERIOD / TICK), round(latency / TICK)
     while clock[0] < t0 + seconds:
         emu.update()
@@ -48,11 +52,13 @@ def follow_speed(lead: float, jitter: float, latency: float, min_segment: float 
         if len(history) % per_command == 0:
             reading = history[max(0, len(history) - 1 - lag)][1]
             target = reading + np.r_[-lead, rng.normal(0.0, jitter, 2)]
-            block = np.linalg.norm(target - sent) / (FEED / 60.0)
-            queued = np.linalg.norm(sent - np.array(emu.pos)) / (FEED / 60.0)
-            if len(emu.planner) < 15 and len(emu.rx) < 80 and (block >= min_segment or queued < min_segment):
-                emu.receive(f"G1 X{target[0]:.4f} Y{target[1]:.4f} Z{target[2]:.4f} F{FEED:g}\n".encode())
-                sent = target
+            shaper.submit(BoardTarget(dict(zip("XYZ", target, strict=True)), FEED, 4, np.zeros(6), half), clock[0])
+        queued = np.linalg.norm(sent - np.array(emu.pos)) / (FEED / 60.0) if emu.planner else 0.0
+        goal = shaper.goal(dict(zip("XYZ", sent, strict=True)), queued, clock[0])
+        if goal is not None and len(emu.planner) < 15 and len(emu.rx) < 80:
+            g = np.array([goal.axes[a] for a in "XYZ"])
+            emu.receive(f"G1 X{g[0]:.4f} Y{g[1]:.4f} Z{g[2]:.4f} F{FEED:g}\n".encode())
+            sent = g
         emu.take_output()
         clock[0] += TICK
     t = np.array([h[0] for h in history])
@@ -64,15 +70,16 @@ def follow_speed(lead: float, jitter: float, latency: float, min_segment: float 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=4.0)
-    ap.add_argument("--min-segment", type=float, nargs="+", default=[0.0, 0.05])
+    ap.add_argument("--window", type=float, nargs="+", default=[0.0, 0.1], help="shaper windows to compare (s)")
+    ap.add_argument("--max-turn", type=float, default=0.1, help="shaper's largest turn sent at once (rad)")
     args = ap.parse_args()
-    print("lead mm  jitter mm  latency s  min segment s  speed mm/s (of 10)")
-    for m in args.min_segment:
-        for lead in (1.0, 3.0):
-            for jitter in (0.0, 0.05, 0.2):
-                for latency in (0.0, 0.1):
-                    v = follow_speed(lead, jitter, latency, m, args.seconds)
-                    print(f"{lead:7.1f}  {jitter:9.2f}  {latency:9.2f}  {m:13.2f}  {v:10.2f}")
+    print("speed along the path, mm/s of the board's 10, per shaper window (s)")
+    print("lead mm  jitter mm  latency s  " + "  ".join(f"W={w:<5g}" for w in args.window))
+    for lead in (1.0, 3.0):
+        for jitter in (0.0, 0.05, 0.2):
+            for latency in (0.0, 0.1):
+                v = [follow_speed(lead, jitter, latency, w, args.max_turn, args.seconds) for w in args.window]
+                print(f"{lead:7.1f}  {jitter:9.2f}  {latency:9.2f}  " + "  ".join(f"{x:7.2f}" for x in v))
     return 0
 
 

@@ -351,7 +351,8 @@ def run_bridge(*params: str, seconds: float = 20.0) -> subprocess.CompletedProce
 
 
 @pytest.mark.parametrize("param", ["watchdog_timeout:=-1.0", "status_rate:=.inf", "robot:=nonexistent",
-                                   "homing_cycles:=ZZ", "lookahead:=0.0", "baud_rate:=fast"])
+                                   "homing_cycles:=ZZ", "lookahead:=0.0", "baud_rate:=fast",
+                                   "stream_window:=-0.1"])
 def test_bad_parameters_give_one_line(ros_env, param):
     out = run_bridge(param)
     text = out.stdout + out.stderr

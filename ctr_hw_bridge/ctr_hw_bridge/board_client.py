@@ -16,6 +16,10 @@ estimated conservatively from the planner fill in the status report (``Bf:``, wh
 report. The rig therefore heads for the newest target within ``horizon`` seconds, and motion
 that outlives a dead bridge lasts at most ``horizon`` plus a deceleration.
 
+Block shaping. Targets pass through a `block_shaping.BlockShaper` first: a stream of targets
+whose blocks would turn sharply (a controller's steps under tracker noise) is merged into means
+over at most its ``window``, so that GRBL's planner is not held to junction speed at every block.
+
 Resets. A banner or ``[MSG:'$H'|'$X' to unlock]`` that the client did not cause by a soft
 reset of its own means the board has reset by itself (brown-out, reset button): its origin is
 lost. It is reported as the event ``reset`` and the owner must require homing.
@@ -30,6 +34,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from .block_shaping import BlockShaper
 from .grbl_protocol import (
     FEED_HOLD,
     PLANNER_BLOCKS,
@@ -91,7 +96,7 @@ class BoardClient:
                  banner_timeout: float = 2.5, reconnect_period: float = 1.0,
                  on_event: EventCallback | None = None, transport: SerialTransport | None = None,
                  horizon: float = 0.25, status_mask: int | None = STATUS_MASK,
-                 line_check: LineCheck | None = None) -> None:
+                 line_check: LineCheck | None = None, shaper: BlockShaper | None = None) -> None:
         self.name = name
         self.port = port
         self.transport = transport or SerialTransport(port, baudrate, banner_timeout=banner_timeout)
@@ -104,6 +109,7 @@ class BoardClient:
         self.status_mask = status_mask
         self.line_check = line_check
         self._target = None  # a bridge.BoardTarget: where this board must go
+        self.shaper = shaper if shaper is not None else BlockShaper()
         self._queued_end: dict[str, float] | None = None  # where the motion sent so far ends
         self._segments: deque[float] = deque(maxlen=2 * PLANNER_BLOCKS)  # durations of lines sent
         self._planner_used: int | None = None  # blocks in the planner at the last report (Bf)
@@ -259,22 +265,24 @@ class BoardClient:
     def submit_target(self, target) -> None:
         """Head for ``target`` (a `bridge.BoardTarget`), replacing the previous one; streamed by `pump`."""
         with self._lock:
-            self._target = target
+            self.shaper.submit(target, time.monotonic())
         self.pump()
 
     def clear_motion(self) -> None:
         """Forget the target (what is already on the board still runs: use `halt` to stop)."""
         with self._lock:
             self._target = None
+            self.shaper.clear()
 
     @property
     def motion_pending(self) -> bool:
-        """A target is not yet fully sent."""
+        """A target is not yet fully sent (or is held back by the shaper)."""
         with self._lock:
-            return self._target is not None
+            return self._target is not None or self.shaper.pending
 
     def _drop_motion(self) -> None:
         self._target = None
+        self.shaper.clear()
         self._queued_end = None
         self._segments.clear()
         self._planner_used = None
@@ -368,10 +376,14 @@ class BoardClient:
         """Send the next segment of the target if the queue is short enough; True if one went out."""
         from .bridge import segment_line  # bridge imports nothing of this module at import time
 
-        target = self._target
-        if target is None or self.queued_time() >= self.horizon:
-            return False
         start = self._queued_end or self._machine_now()
+        queued = self.queued_time()
+        goal = self.shaper.goal(start, queued, time.monotonic())
+        if goal is not None:
+            self._target = goal
+        target = self._target
+        if target is None or queued >= self.horizon:
+            return False
         if start is None:
             return False  # wait for a fresh report of where the board is
         start = {a: start[a] for a in target.axes}
@@ -454,7 +466,8 @@ class BoardClient:
                     self._planner_used = max(0, PLANNER_BLOCKS - reply.planner_free)
                     self._inflight_at_report = self.streamer.lines_in_flight
                     self._sent_since_report = 0
-                if reply.state == "Idle" and self.streamer.lines_in_flight == 0 and self._target is None:
+                if reply.state == "Idle" and self.streamer.lines_in_flight == 0 and self._target is None \
+                        and not self.shaper.pending:
                     self._segments.clear()
                 self.status_event.notify_all()
             elif isinstance(reply, Banner):
@@ -500,7 +513,7 @@ class BoardClient:
     def poll_interval(self) -> float:
         """Status poll period: fast while motion is queued, so the look-ahead refills in time."""
         st = self.status
-        if self._target is not None or (st is not None and st.state in ("Run", "Jog", "Hold")):
+        if self._target is not None or self.shaper.pending or (st is not None and st.state in ("Run", "Jog", "Hold")):
             return min(self.poll_period or math.inf, self.horizon / 6.0)
         return self.poll_period
 

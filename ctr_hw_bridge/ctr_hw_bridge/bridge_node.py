@@ -18,6 +18,7 @@ The bridge never unlocks a board with ``$X``: every alarm or reset is recovered 
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -32,6 +33,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ctr_description.node_params import ParameterError, declare, robot_parameter
 
+from .block_shaping import BlockShaper
 from .board_client import BoardClient
 from .bridge import BridgeCore, CommandRejected
 from .grbl_protocol import Alarm, RigMapping
@@ -116,6 +118,10 @@ class BridgeNode(Node):
         self.hold_timeout = par("hold_timeout", 5.0, "wait for rest after a feed hold (s)", minimum=0.1,
                                 maximum=120.0)
         horizon = par("lookahead", 0.25, "most motion queued on a board (s)", minimum=0.04, maximum=2.0)
+        window = par("stream_window", 0.1, "longest a target is held back to merge sharply turning blocks (s); "
+                     "0 = every command goes out as it comes", minimum=0.0, maximum=1.0)
+        max_turn = par("stream_max_turn", 0.1, "largest turn of the queued path sent at once (rad)",
+                       minimum=0.0, maximum=math.pi)
         self.max_command_age = par("max_command_age", 0.5, "refuse joint commands older than this (s)",
                                    positive=True, maximum=60.0)
         cycles_text = par("homing_cycles", "Z,XY", "the firmware's homing cycles in order (config.h)")
@@ -149,7 +155,8 @@ class BridgeNode(Node):
             else:
                 self.boards[b] = BoardClient(b, ports[b], baud, self.status_rate, banner_timeout, reconnect,
                                              on_event=self._on_board_event, horizon=horizon,
-                                             line_check=self._make_line_check(b))
+                                             line_check=self._make_line_check(b),
+                                             shaper=BlockShaper(window, max_turn))
 
         self.js_pub = self.create_publisher(JointState, "joint_states", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -587,6 +594,9 @@ class BridgeNode(Node):
                 state += f":{b.status.substate}"
             kv = {"port": str(b.port), "connected": str(b.connected), "state": state,
                   "lines_sent": str(b.lines_sent)}
+            if isinstance(b, BoardClient):
+                sh = b.shaper.stats
+                kv["targets_merged"] = f"{sh.merged} of {sh.submitted}"
             if b.status is not None and b.status.mpos is not None:
                 kv["mpos"] = ",".join(f"{v:.3f}" for v in b.status.mpos)
             if b.alarm is not None:

@@ -71,6 +71,7 @@ class RigOptions:
     stability_guard: bool = True  # policy_node's Cosserat snap guard (conservative on a CC plant, which cannot snap)
     links: str = "/tmp/ctr_sim_hardware"
     calibrate: bool = False  # after homing and arming, policy_node's calibration sweep before the targets
+    stream_window: float = 0.1  # bridge_node's block shaper window (s); 0 sends every command as it comes
 
 
 def registration_file(links: str | Path) -> Path:
@@ -104,7 +105,8 @@ def rig(o: RigOptions = RigOptions()) -> list[Proc]:
         Proc("ctr_hw_bridge", "ctr_hw_bridge", "bridge_node",
              parameters={"robot": o.robot, "translation_port": str(links / "grbl_translation"),
                          "rotation_port": str(links / "grbl_rotation"), "status_rate": 50.0,
-                         "homing_timeout": 60.0, "allow_unverified_homing": True}),
+                         "homing_timeout": 60.0, "allow_unverified_homing": True,
+                         "stream_window": o.stream_window}),
         Proc("ctr_tracker", "ctr_hw_bridge", "tracker_node",
              parameters={"port": str(links / "aurora"), "rate": o.tracker_rate,
                          "registration_file": str(links / "emulator_registration.yaml")}),
@@ -354,11 +356,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--links", default=None, help="folder for the pseudo-terminal links and logs (default: a temp dir)")
     ap.add_argument("--calibrate", action="store_true",
                     help="after homing and arming, run policy_node's calibration sweep before the targets")
+    ap.add_argument("--stream-window", type=float, default=0.1,
+                    help="bridge_node's block shaper window (s); 0 sends every command as it comes")
     args = ap.parse_args(argv)
     links = args.links or tempfile.mkdtemp(prefix="ctr_sim_hw_")
     o = RigOptions(perturb=args.perturb, perturb_seed=args.perturb_seed, noise_mm=args.noise_mm,
                    policy=args.policy, mode=args.mode, stability_guard=args.stability_guard == "true", links=links,
-                   calibrate=args.calibrate)
+                   calibrate=args.calibrate, stream_window=args.stream_window)
     try:
         res = run(o, plant_targets(o, args.targets, args.seed), settle=args.settle)
     except RuntimeError as exc:
