@@ -307,6 +307,33 @@ def test_oversized_stale_and_future_commands_are_refused(rig):
     assert rig.ros.wait_for(lambda: g1_count(tr) > n, 3.0)
 
 
+def test_a_bridge_that_fell_behind_acts_on_the_newest_command_not_on_a_backlog(rig):
+    """Stalled for 1 s under a 100 Hz stream (a loaded machine), the bridge must not then work
+    through a queue of older commands (each ageing past max_command_age while the rig waits)."""
+    rig.home_and_arm()
+    q0 = mid_config()
+    handled = []
+    command = rig.node.core.command
+
+    def counting(*a, **k):
+        handled.append(time.monotonic())
+        return command(*a, **k)
+
+    rig.node.core.command = counting
+    with rig.node._lock:  # the command callback waits here, as if its CPU were taken
+        for k in range(100):
+            q = q0.copy()
+            q[0] += 1e-5 * k
+            rig.command(q)
+            time.sleep(0.01)
+        released = time.monotonic()
+    assert rig.ros.wait_for(lambda: rig.node._last_heading is not None
+                            and abs(rig.node._last_heading[0] - q[0]) < 1e-12, 2.0)
+    time.sleep(0.3)
+    after = [t for t in handled if t >= released]
+    assert 1 <= len(after) <= 3, f"{len(after)} commands handled after the stall (a backlog)"
+
+
 def test_commands_from_before_a_watchdog_hold_are_not_executed(rig):
     rig.home_and_arm()
     q = mid_config()

@@ -160,7 +160,9 @@ class BridgeNode(Node):
 
         self.js_pub = self.create_publisher(JointState, "joint_states", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.sub = self.create_subscription(JointState, "joint_commands", self._on_command, 50,
+        # depth 1: only the newest set-point matters; a bridge that falls behind a 100 Hz stream (a loaded
+        # machine) would otherwise work through a queue of commands that each age past max_command_age
+        self.sub = self.create_subscription(JointState, "joint_commands", self._on_command, 1,
                                             callback_group=MutuallyExclusiveCallbackGroup())
         # services on a node of their own, spun by a multi-threaded executor (`BridgeSpinner`)
         self.service_node = Node("ctr_hw_bridge_services", namespace=self.get_namespace(), context=self.context)
@@ -255,12 +257,12 @@ class BridgeNode(Node):
 
     def _on_command(self, msg: JointState, info) -> None:
         try:
-            stale = self._stale(msg, info)
-            if stale:
-                self.core.rejected += 1
-                self.core.last_rejection = stale
-                raise CommandRejected(stale)
-            with self._lock:
+            with self._lock:  # aged after waiting here (a hold in progress), not before
+                stale = self._stale(msg, info)
+                if stale:
+                    self.core.rejected += 1
+                    self.core.last_rejection = stale
+                    raise CommandRejected(stale)
                 move = self.core.command(msg.name, msg.position, self._planned_start())
                 for board, target in move.targets.items():
                     self.boards[board].submit_target(target)
