@@ -199,7 +199,9 @@ def test_recorded_targets_replayed_into_simulator_and_policy_reproduce_the_sessi
     assert ros.wait_for(lambda: rec._subs.get("/tip_pose") and rec._subs.get("/target"), 30)
     assert announcer.get_subscription_count() >= 2  # policy and recorder
     path = ros.add(PathNode(context=ros.context, parameter_overrides=[
-        Parameter("path", value=str(wp)), Parameter("speed", value=0.01), Parameter("start_delay", value=1.5)]))
+        # 5 mm/s: at 10 mm/s the two closed loops' lags (speed x latency) differed by 1.0-1.6 mm mean on a
+        # machine that ran the nodes 1.6x slower, with this code and the code before it alike
+        Parameter("path", value=str(wp)), Parameter("speed", value=0.005), Parameter("start_delay", value=1.5)]))
     # the path holds its (home) start point for start_delay, so the recorder's late subscription to
     # `target` (topics are discovered from the graph) misses no motion
     time.sleep(path.path.duration + 2.5)

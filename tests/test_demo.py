@@ -20,9 +20,12 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     this machine); the constant-curvature demo is the thesis' closed loop at 100 Hz."""
     policy = "shipped" if (SHIPPED_POLICY / "model.zip").exists() else "dls"
     args = [] if model == "cosserat" else ["--model", model]  # the default is the Cosserat demo
+    # the Cosserat demo at its own speed (5 mm/s, what `make demo` runs): at 10 mm/s a machine that runs
+    # the hybrid at 44-53 Hz loses the path (9.3-11.6 mm mean, with this code and the code before it alike)
+    speed = "0.005" if model == "cosserat" else "0.01"
     least_rate = 30 if model == "cosserat" else 50
     for _ in range(2):
-        r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", "0.01", "--out", str(tmp_path),
+        r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", speed, "--out", str(tmp_path),
                             *args], env=ros_env, capture_output=True, text=True, timeout=170)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
         s = json.loads((tmp_path / "demo_summary.json").read_text())

@@ -167,6 +167,11 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None,
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok(context=node.context):
+            raise  # a real error while the node runs
+        # Ctrl-C shut the context down while the executor waited: rcl then reports the guard condition it
+        # invalidated (RCLError "rcl_shutdown() was called"), which is the shutdown asked for, not a failure
     finally:
         ex.shutdown()
         node.destroy_node()
