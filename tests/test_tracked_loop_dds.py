@@ -50,7 +50,9 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
             policy = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
                 Parameter("policy", value="dls"), Parameter("stability_guard", value=False),
                 Parameter("tip_input", value=tip_input)]))
-            assert ros.wait_for(lambda: policy.inputs_fresh() and target_pub.get_subscription_count() >= 1, 10.0)
+            # 30 s: a loaded CI machine once took more than 10 s to hand the second fresh node its inputs
+            assert ros.wait_for(lambda: policy.inputs_fresh() and target_pub.get_subscription_count() >= 1, 30.0), \
+                (policy.inputs_fresh(), target_pub.get_subscription_count())
             msg = PointStamped()
             msg.header.frame_id = "ctr_base"
             msg.point.x, msg.point.y, msg.point.z = map(float, goal)
