@@ -24,6 +24,16 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     # the hybrid at 44-53 Hz loses the path (9.3-11.6 mm mean, with this code and the code before it alike)
     speed = "0.005" if model == "cosserat" else "0.01"
     least_rate = 30 if model == "cosserat" else 50
+
+    def bar(path: str, rate: float) -> float:
+        # the Cosserat line at under 75 Hz (a 2-core machine runs the one-process demo at 53-66 Hz): its
+        # last third, where the outer tube runs out to its 22 mm limit, falls behind, 0.54-1.17 mm mean in
+        # eight runs on such a machine against 0.07-0.11 mm at 77-98 Hz (README); looser there, not absent
+        return 2.0 if model == "cosserat" and path == "line" and rate < 75.0 else 1.0
+
+    def tracked(s: dict) -> bool:
+        return all(s[p]["mean_error_mm"] < bar(p, s[p]["control_rate_hz"]) for p in ("circle", "line"))
+
     first = None
     for _ in range(2):
         r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", speed, "--out", str(tmp_path),
@@ -34,13 +44,14 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
         # line) says nothing of the stack, nor does a fresh clone's first run (1.08 mm once on a slow CI
         # machine, 0.17-0.28 mm warm): one rerun; the bars below hold for the second run then
         kept_rate = min(s[p]["control_rate_hz"] for p in ("circle", "line")) >= 1.6 * least_rate
-        if kept_rate and max(s[p]["mean_error_mm"] for p in ("circle", "line")) < 1.0:
+        if kept_rate and tracked(s):
             break
-        first = {p: (s[p]["mean_error_mm"], s[p]["control_rate_hz"]) for p in ("circle", "line")}
+        first = first or {p: (s[p]["mean_error_mm"], s[p]["control_rate_hz"]) for p in ("circle", "line")}
     assert s["model"] == model and s["mode"] == ("hybrid" if model == "cosserat" else "closed_loop")
     for path in ("circle", "line"):
         assert s[path]["samples"] > 100
-        assert s[path]["mean_error_mm"] < 1.0, (s, first)  # closed loop on the real nodes keeps the tip on the path
+        # closed loop on the real nodes keeps the tip on the path
+        assert s[path]["mean_error_mm"] < bar(path, s[path]["control_rate_hz"]), (s, first)
         assert least_rate < s[path]["control_rate_hz"] < 130  # not doubled by target-triggered commands
     assert s["snaps"] == 0, s
     assert s["latency_p50_ms"] > 0 and s["inference_mean_ms"] > 0

@@ -153,7 +153,9 @@ def test_policy_node_calibration_sweep_fits_a_perturbed_plant_before_it_tracks(r
     assert "calibrating" in states and any("calibration sweep: visiting 5 poses" in t for t in notes)
     assert len(commands) > 100 and all(C.is_feasible(RIG, c) for c in commands)
     assert sim.counts["snaps"] == 0
-    assert ros.wait_for(lambda: np.linalg.norm(sim.model.tip_position(sim.q) - goal) < 1e-4, timeout=20)
+    # from the sweep's last pose (up to 120 mm away) the goal took 18 s on a 2-core machine: 60 s to spare
+    assert ros.wait_for(lambda: np.linalg.norm(sim.model.tip_position(sim.q) - goal) < 1e-4, timeout=60), (
+        np.linalg.norm(sim.model.tip_position(sim.q) - goal), pol.state)
 
 
 def test_a_calibration_sweep_whose_robot_does_not_move_ends_with_an_error(ros):
