@@ -76,7 +76,7 @@ def test_a_jittering_stream_is_merged_into_means_and_ends_on_the_last_target():
         assert np.allclose(g.q[:3], xyz(g))  # the joint vector is merged with the axes
     assert sent[-1][1] is targets[-1]  # the board ends exactly where it was last told
     assert not shaper.pending
-    turns = []  # merged blocks turn less than the raw stream does
+    # merged blocks turn less than the raw stream does
     ends = np.array([[0.0, 0.0, 0.0]] + [xyz(g) for _, g in sent])
     d = np.diff(ends, axis=0)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
