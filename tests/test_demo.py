@@ -25,14 +25,10 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     speed = "0.005" if model == "cosserat" else "0.01"
     least_rate = 30 if model == "cosserat" else 50
 
-    def bar(path: str, rate: float) -> float:
-        # the Cosserat line at under 75 Hz (a 2-core machine runs the one-process demo at 53-66 Hz): its
-        # last third, where the outer tube runs out to its 22 mm limit, falls behind, 0.54-1.17 mm mean in
-        # eight runs on such a machine against 0.07-0.11 mm at 77-98 Hz (README); looser there, not absent
-        return 2.0 if model == "cosserat" and path == "line" and rate < 75.0 else 1.0
-
+    # the simulated rig moves for the time that passed (sim_node.elapsed): while it moved one period per tick,
+    # a machine that ran the demo at 53-66 Hz lost the Cosserat line (0.54-1.17 mm mean), its rig slowed
     def tracked(s: dict) -> bool:
-        return all(s[p]["mean_error_mm"] < bar(p, s[p]["control_rate_hz"]) for p in ("circle", "line"))
+        return all(s[p]["mean_error_mm"] < 1.0 for p in ("circle", "line"))
 
     first = None
     for _ in range(2):
@@ -51,7 +47,7 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     for path in ("circle", "line"):
         assert s[path]["samples"] > 100
         # closed loop on the real nodes keeps the tip on the path
-        assert s[path]["mean_error_mm"] < bar(path, s[path]["control_rate_hz"]), (s, first)
+        assert s[path]["mean_error_mm"] < 1.0, (s, first)
         assert least_rate < s[path]["control_rate_hz"] < 130  # not doubled by target-triggered commands
     assert s["snaps"] == 0, s
     assert s["latency_p50_ms"] > 0 and s["inference_mean_ms"] > 0

@@ -49,9 +49,16 @@ def test_command_is_followed_on_a_straight_line_at_the_velocity_limit(ros, sim):
     assert ros.wait_for(lambda: probe.states and np.allclose(probe.q(), target, atol=1e-12), timeout=5)
     vel = np.array([s.velocity for s in probe.states])
     moving = vel[np.abs(vel[:, 0]) > 0]
-    # every full step with the translation at its limit; the number of steps is distance / (vmax * dt)
+    # every full step with the translation at its limit, each for the time since the tick before: the move
+    # takes distance / vmax = 0.5 s of the node's clock however late its timer fired (at most 50 steps of
+    # 10 ms, fewer where a tick came late; a last tick cut short)
     np.testing.assert_allclose(np.abs(moving[:-1, 0]), RIG.velocity_limits[0], rtol=1e-9)
-    assert abs(len(moving) - 50) <= 1
+    assert len(moving) <= 51
+    stamps = np.array([s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in probe.states])
+    first = int(np.flatnonzero(np.abs(vel[:, 0]) > 0)[0])
+    arrived = int(np.flatnonzero(np.all(np.isclose(np.array([s.position for s in probe.states]), target,
+                                                   atol=1e-12, rtol=0), axis=1))[0])
+    assert first >= 1 and 0.5 - 1e-6 <= stamps[arrived] - stamps[first - 1] < 0.6
     # the rotation keeps the ratio of the move: the path is the straight joint-space line
     # (atol: the last step is the leftover of the division, ~1e-11, where rounding alone is 2 %)
     np.testing.assert_allclose(moving[:, 4], -moving[:, 0] * (1.0 / 0.005), rtol=1e-9, atol=1e-9)
@@ -67,6 +74,23 @@ def test_command_is_followed_on_a_straight_line_at_the_velocity_limit(ros, sim):
     assert probe.backbones and probe.backbones[-1].type == Marker.LINE_STRIP
     last = probe.backbones[-1].points[-1]
     assert np.linalg.norm([last.x - p.x, last.y - p.y, last.z - p.z]) < 1e-9
+
+
+def test_a_late_tick_moves_the_joints_for_the_time_that_passed(ros):
+    """A loaded machine fires the 100 Hz timer late: the simulated rig moves for the time since its last tick
+    (as motors run on), at most MAX_CATCH_UP periods, never backwards in time."""
+    from rclpy.time import Time
+
+    from ctr_sim.sim_node import MAX_CATCH_UP
+
+    node = SimNode(context=ros.context, parameter_overrides=[Parameter("rate", value=100.0)])  # not spun
+    try:
+        assert node.elapsed(Time(nanoseconds=10**9)) == pytest.approx(0.01)  # the first tick: one period
+        assert node.elapsed(Time(nanoseconds=10**9 + 30_000_000)) == pytest.approx(0.03)  # 30 ms late: 30 ms
+        assert node.elapsed(Time(nanoseconds=3 * 10**9)) == pytest.approx(MAX_CATCH_UP * 0.01)  # a stall: capped
+        assert node.elapsed(Time(nanoseconds=2 * 10**9)) == 0.0  # a clock that went back: no motion
+    finally:
+        node.destroy_node()
 
 
 def test_bad_commands_are_reported_and_survived(ros, sim):

@@ -1,5 +1,7 @@
 """Simulated CTR: follows joint_commands at the joint velocity limits and publishes its state.
 
+Each tick moves the joints for the time since the last one (a late timer does not slow the rig).
+
 Infeasible commanded positions are projected onto the feasible set (Euclidean nearest point,
 see ctr_description.constraints.project) and reported; unusable commands (wrong/missing joint
 names, NaN/inf) are dropped and reported. The node keeps running in every case.
@@ -31,6 +33,9 @@ from .shape_publisher import ShapePublisher
 from .stability_guard import SNAP_JUMP
 
 PROBLEM_HOLD_S = 5.0  # a rejected/projected command keeps the diagnostics at WARN/ERROR this long
+
+
+MAX_CATCH_UP = 5  # periods of motion one late tick makes up at most
 
 
 class SimNode(Node):
@@ -88,6 +93,7 @@ class SimNode(Node):
         self.create_service(Trigger, "stop", self.on_stop)
         self._backbone_every = max(1, round(rate / backbone_rate))
         self._tick = 0
+        self._last_tick = None  # the clock at the last tick: the joints move for the time that passed since
         self.create_timer(self.dt, self.on_tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(
@@ -129,8 +135,9 @@ class SimNode(Node):
 
     # --- outputs ----------------------------------------------------------------------------
     def on_tick(self) -> None:
-        self.q, self.velocity = step_toward(self.q, self.target, self.vmax, self.dt)
-        stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        self.q, self.velocity = step_toward(self.q, self.target, self.vmax, self.elapsed(now))
+        stamp = now.to_msg()
         q, velocity, q_noise, tip_noise = self.delay.push(self.q, self.velocity, *self.sensor_noise())
         self.state_pub.publish(joint_state(self.robot, stamp, q + q_noise, velocity))
         self._tick += 1
@@ -141,6 +148,16 @@ class SimNode(Node):
             self._report(WARN, f"the tubes snapped: the tip jumped {1e3 * np.linalg.norm(tip - self.last_tip):.1f} mm "
                          f"in one tick at q={np.round(q, 5).tolist()}")
         self.last_tip = tip
+
+    def elapsed(self, now) -> float:
+        """Seconds the joints move this tick: the time since the last tick, as a rig's motors run on while a
+        loaded machine fires the timer late (at 45 Hz instead of 100 the simulated rig moved at 45 % of its
+        joint speeds and lost the demo's paths), at most MAX_CATCH_UP periods (a longer stall is lost time:
+        one tick's jump stays far under a snap's) and one period at the first tick."""
+        last, self._last_tick = self._last_tick, now
+        if last is None:
+            return self.dt
+        return min(max((now - last).nanoseconds * 1e-9, 0.0), MAX_CATCH_UP * self.dt)
 
     def sensor_noise(self) -> tuple[np.ndarray, np.ndarray]:
         """This tick's joint-reading and tip-sensor errors (zeros where the plant has none)."""
