@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped, PoseStamped
+from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -46,9 +47,12 @@ def _tip(msg) -> np.ndarray:
     return np.array([p.x, p.y, p.z])
 
 
+PERIOD = [Parameter("motion", value="period")]  # one period per tick: the replay repeats the configurations
+
+
 def test_round_trip_live_session_replayed_into_a_fresh_simulator(ros, tmp_path):
     bag = tmp_path / "session"
-    ros.add(SimNode(context=ros.context))
+    ros.add(SimNode(context=ros.context, parameter_overrides=PERIOD))
     rec = ros.add(RecordNode(["-o", str(bag)], context=ros.context))
     drv = ros.node("driver")
     cmd = drv.create_publisher(JointState, "joint_commands", 10)
@@ -84,7 +88,7 @@ def test_round_trip_live_session_replayed_into_a_fresh_simulator(ros, tmp_path):
     rec_tips = np.array([[(t - t_cmd0) * 1e-9, *_tip(m)] for t, topic, m in recorded if topic == "/tip_pose"])
 
     # replay the commands (remapped) into a fresh simulator in its own namespace, with /clock
-    ros.add(SimNode(context=ros.context, namespace="replay"))
+    ros.add(SimNode(context=ros.context, namespace="replay", parameter_overrides=PERIOD))
     probe = ros.node("probe")
     tips: list[tuple[float, np.ndarray]] = []
     cmds: list[float] = []
@@ -181,8 +185,6 @@ def test_sigkilled_recorder_at_1khz_is_recoverable(ros, ros_env, tmp_path):
 
 def test_recorded_targets_replayed_into_simulator_and_policy_reproduce_the_session(ros, tmp_path):
     """Record sim + policy following a path, replay only `target` into a fresh sim + policy, compare tips."""
-    from rclpy.parameter import Parameter
-
     from ctr_policy.policy_node import PolicyNode
     from ctr_teleop.path_node import PathNode
 

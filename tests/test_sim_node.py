@@ -21,7 +21,7 @@ from ctr_description import constraints as C
 from ctr_description import load_robot
 from ctr_sim.fk_node import FkNode
 from ctr_sim.kinematics import ConstantCurvature
-from ctr_sim.sim_node import SimNode
+from ctr_sim.sim_node import MAX_CATCH_UP, SimNode
 
 RIG = load_robot("rig_3tube")
 
@@ -58,7 +58,9 @@ def test_command_is_followed_on_a_straight_line_at_the_velocity_limit(ros, sim):
     first = int(np.flatnonzero(np.abs(vel[:, 0]) > 0)[0])
     arrived = int(np.flatnonzero(np.all(np.isclose(np.array([s.position for s in probe.states]), target,
                                                    atol=1e-12, rtol=0), axis=1))[0])
-    assert first >= 1 and 0.5 - 1e-6 <= stamps[arrived] - stamps[first - 1] < 0.6
+    # from the first moving state (its own tick's motion, at most MAX_CATCH_UP periods, not counted) to the
+    # arrival; a stalled tick's time beyond that is lost, so a loaded machine's move can take a little longer
+    assert 0.5 - MAX_CATCH_UP * 0.01 - 1e-6 <= stamps[arrived] - stamps[first] < 0.75
     # the rotation keeps the ratio of the move: the path is the straight joint-space line
     # (atol: the last step is the leftover of the division, ~1e-11, where rounding alone is 2 %)
     np.testing.assert_allclose(moving[:, 4], -moving[:, 0] * (1.0 / 0.005), rtol=1e-9, atol=1e-9)
@@ -81,8 +83,6 @@ def test_a_late_tick_moves_the_joints_for_the_time_that_passed(ros):
     (as motors run on), at most MAX_CATCH_UP periods, never backwards in time."""
     from rclpy.time import Time
 
-    from ctr_sim.sim_node import MAX_CATCH_UP
-
     node = SimNode(context=ros.context, parameter_overrides=[Parameter("rate", value=100.0)])  # not spun
     try:
         assert node.elapsed(Time(nanoseconds=10**9)) == pytest.approx(0.01)  # the first tick: one period
@@ -91,6 +91,11 @@ def test_a_late_tick_moves_the_joints_for_the_time_that_passed(ros):
         assert node.elapsed(Time(nanoseconds=2 * 10**9)) == 0.0  # a clock that went back: no motion
     finally:
         node.destroy_node()
+    fixed = SimNode(context=ros.context, parameter_overrides=[Parameter("motion", value="period")])
+    try:  # motion:=period, for replays that repeat a session's configurations: one period whatever the clock
+        assert [fixed.elapsed(Time(nanoseconds=t)) for t in (10**9, 10**9 + 30_000_000)] == [0.01, 0.01]
+    finally:
+        fixed.destroy_node()
 
 
 def test_bad_commands_are_reported_and_survived(ros, sim):

@@ -60,6 +60,10 @@ class SimNode(Node):
                            description="points of the published backbone")
         backbone_rate = declare(self, "backbone_rate", 20.0, positive=True, maximum=rate,
                                 description="backbone publishing rate (Hz, at most rate)")
+        self.motion = declare(self, "motion", "elapsed", choices=("elapsed", "period"),
+                              description="elapsed: each tick moves the joints for the time since the last one (a "
+                                          "rig in real time); period: one period per tick (replays that "
+                                          "repeat a session's configurations exactly; a late timer slows it)")
         self.dt = 1.0 / rate
         self.vmax = self.robot.velocity_limits.copy()
         for i, (key, v) in enumerate(zip(("max_translation_speed", "max_rotation_speed"), speeds, strict=True)):
@@ -153,9 +157,10 @@ class SimNode(Node):
         """Seconds the joints move this tick: the time since the last tick, as a rig's motors run on while a
         loaded machine fires the timer late (at 45 Hz instead of 100 the simulated rig moved at 45 % of its
         joint speeds and lost the demo's paths), at most MAX_CATCH_UP periods (a longer stall is lost time:
-        one tick's jump stays far under a snap's) and one period at the first tick."""
+        one tick's jump stays far under a snap's) and one period at the first tick; `motion:=period`: one
+        period always."""
         last, self._last_tick = self._last_tick, now
-        if last is None:
+        if last is None or self.motion == "period":
             return self.dt
         return min(max((now - last).nanoseconds * 1e-9, 0.0), MAX_CATCH_UP * self.dt)
 
