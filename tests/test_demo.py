@@ -20,16 +20,11 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
     this machine); the constant-curvature demo is the thesis' closed loop at 100 Hz."""
     policy = "shipped" if (SHIPPED_POLICY / "model.zip").exists() else "dls"
     args = [] if model == "cosserat" else ["--model", model]  # the default is the Cosserat demo
-    # the Cosserat demo at its own speed (5 mm/s, what `make demo` runs): at 10 mm/s a machine that runs
-    # the hybrid at 44-53 Hz loses the path (9.3-11.6 mm mean, with this code and the code before it alike)
+    # the Cosserat demo at its own speed (5 mm/s, what `make demo` runs); the simulated rig moves for the time
+    # that passed (sim_node.elapsed): while it moved one period per tick, a machine that ran the demo at 53-66 Hz
+    # lost the Cosserat line (0.54-1.17 mm mean at 5 mm/s, 9.3-11.6 mm at 10 mm/s; now 0.70 mm at 10 mm/s)
     speed = "0.005" if model == "cosserat" else "0.01"
     least_rate = 30 if model == "cosserat" else 50
-
-    # the simulated rig moves for the time that passed (sim_node.elapsed): while it moved one period per tick,
-    # a machine that ran the demo at 53-66 Hz lost the Cosserat line (0.54-1.17 mm mean), its rig slowed
-    def tracked(s: dict) -> bool:
-        return all(s[p]["mean_error_mm"] < 1.0 for p in ("circle", "line"))
-
     first = None
     for _ in range(2):
         r = subprocess.run([str(BIN / "ctr-demo"), "--policy", policy, "--speed", speed, "--out", str(tmp_path),
@@ -40,7 +35,7 @@ def test_demo_follows_circle_and_line_and_reports(tmp_path, ros_env, model):
         # line) says nothing of the stack, nor does a fresh clone's first run (1.08 mm once on a slow CI
         # machine, 0.17-0.28 mm warm): one rerun; the bars below hold for the second run then
         kept_rate = min(s[p]["control_rate_hz"] for p in ("circle", "line")) >= 1.6 * least_rate
-        if kept_rate and tracked(s):
+        if kept_rate and max(s[p]["mean_error_mm"] for p in ("circle", "line")) < 1.0:
             break
         first = first or {p: (s[p]["mean_error_mm"], s[p]["control_rate_hz"]) for p in ("circle", "line")}
     assert s["model"] == model and s["mode"] == ("hybrid" if model == "cosserat" else "closed_loop")

@@ -97,7 +97,7 @@ class SimNode(Node):
         self.create_service(Trigger, "stop", self.on_stop)
         self._backbone_every = max(1, round(rate / backbone_rate))
         self._tick = 0
-        self._last_tick = None  # the clock at the last tick: the joints move for the time that passed since
+        self._last_tick = None  # the clock at the last tick (elapsed: the joints move for the time since it)
         self.create_timer(self.dt, self.on_tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(
