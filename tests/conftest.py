@@ -14,7 +14,11 @@ from ctr_description.node_runtime import loopback_env, require_loopback
 # Must be set before rclpy initialises: DDS confined to 127.0.0.1 (the Fast DDS loopback profile,
 # no multicast, no socket on another interface), and every node insists on it (CTR_REQUIRE_LOOPBACK).
 os.environ.update(loopback_env(require=True))
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+# Under pytest-xdist the workers inherit the controller's domain and each moves to one of its own
+# above it (gw0 -> +1, gw1 -> +2, ...), so two workers' nodes never hear each other's topics.
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + 4 * (os.getpid() % 25)))
+if (_worker := os.environ.get("PYTEST_XDIST_WORKER", "")).startswith("gw"):
+    os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) + 1 + int(_worker[2:]))
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
 
@@ -89,6 +93,12 @@ class RosHarness:
         self.executor.remove_node(node)
         self._nodes.remove(node)
         node.destroy_node()
+
+    def remove_all(self) -> None:
+        """Destroy every node now: a session is over and what follows is offline (its spinning nodes would
+        take the GIL from the main thread's work every few milliseconds: a bag report ran 4x slower)."""
+        for n in list(self._nodes):
+            self.remove(n)
 
     def node(self, name: str):
         """A plain helper node in this context."""

@@ -25,6 +25,9 @@ from ctr_teleop.bags.typedefs import deserialize
 from ctr_teleop.play_node import PlayNode
 from ctr_teleop.record_node import DEFAULT_TOPICS, RecordNode
 
+# closed-loop tracking and timing bars at 100 Hz over DDS: `make test` runs these alone (pytest.ini)
+pytestmark = pytest.mark.serial
+
 RIG = load_robot("rig_3tube")
 FK = ConstantCurvature(RIG)
 
@@ -138,7 +141,8 @@ def test_round_trip_live_session_replayed_into_a_fresh_simulator(ros, tmp_path):
     # and the same settled end point, exactly
     np.testing.assert_allclose(rep[-1, 1:], rec_tips[-1, 1:], atol=1e-9)
     np.testing.assert_allclose(rep[-1, 1:], FK.tip_position(waypoints()[0]), atol=1e-9)
-    # the report of the live session
+    # the report of the live session, made offline as a user would (after the nodes are gone)
+    ros.remove_all()
     assert cli(["report", str(bag)]) == 0 and (bag / "report" / "tracking_error.png").is_file()
 
 

@@ -192,6 +192,7 @@ def test_ctr_calibrate_on_a_session_recorded_over_dds(ros, tmp_path, capsys):
         rec.stop()
     finally:
         pty.close()
+    ros.remove_all()  # the fit runs offline, as a user runs it after the session
     topics = {t.name: t.message_count for t in open_bag(bag).info.topics}
     # the tracker kept publishing through the session (its rate is not a unit-test bar: under a loaded 2-core
     # CI run it was 74 % of 40 Hz; a tracker that stalled would give a fraction of this)

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ctr_description import constraints as C
 from ctr_description import load_robot
@@ -36,6 +37,7 @@ def test_ctr_robot_reports_bad_files(tmp_path):
     assert r.returncode == 2 and "tubes = []" in r.stderr
 
 
+@pytest.mark.serial
 def test_demo_drives_the_real_node_and_prints_tip_positions(ros_env):
     assert shutil.which("ctr-sim-demo", path=str(BIN))
     r = subprocess.run([str(BIN / "ctr-sim-demo")], env=ros_env, capture_output=True, text=True, timeout=120)

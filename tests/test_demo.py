@@ -11,6 +11,9 @@ import pytest
 
 from ctr_policy.controllers import SHIPPED_POLICY
 
+# closed-loop tracking and timing bars at 100 Hz over DDS: `make test` runs these alone (pytest.ini)
+pytestmark = pytest.mark.serial
+
 BIN = Path(sys.executable).parent
 
 

@@ -17,6 +17,9 @@ from ctr_policy.controllers import SHIPPED_POLICY
 from ctr_policy.policy_node import PolicyNode
 from ctr_sim.sim_node import SimNode
 
+# closed-loop tracking and timing bars at 100 Hz over DDS: `make test` runs these alone (pytest.ini)
+pytestmark = pytest.mark.serial
+
 RIG = load_robot("rig_3tube")
 PLANT = {"perturb": 0.2, "perturb_seed": 5}
 

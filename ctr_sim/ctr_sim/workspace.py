@@ -70,7 +70,7 @@ class Workspace:
         ws = cls.build(robot, model, samples)
         if cache:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp.npz")
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # processes building at once never share it
             np.savez(tmp, points=ws.points, configurations=ws.configurations, radius=ws.radius)
             os.replace(tmp, path)
         return ws
