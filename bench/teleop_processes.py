@@ -47,7 +47,7 @@ def node_command(executable: str, name: str, params_file: str, **params: object)
 class Monitor:
     """A node in this process: the tip, the target stream, command counts and the nodes' diagnostics."""
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, tip_topic: str = "tip_pose"):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped, PoseStamped
@@ -65,7 +65,7 @@ class Monitor:
         self.command_times: list[float] = []
         self.diag: dict[str, dict[str, str]] = {}
         n = self.node
-        n.create_subscription(PoseStamped, "tip_pose", self._on_tip, 10)
+        n.create_subscription(PoseStamped, tip_topic, self._on_tip, 10)
         n.create_subscription(PointStamped, "target", self._on_target, 100)
         n.create_subscription(JointState, "joint_commands", self._on_command, 100)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -174,7 +174,8 @@ def run_once(model: str, paths: list[str], speed: float, robot: str, log_dir: Pa
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    mon = Monitor(ctx)
+    # under sim_node tip noise the error is the true tip's (the noise alone averages 1.6 sigma)
+    mon = Monitor(ctx, "true_tip_pose" if float((sim_params or {}).get("tip_noise", 0.0)) > 0 else "tip_pose")
     log_dir.mkdir(parents=True, exist_ok=True)
     procs: list[subprocess.Popen] = []
 

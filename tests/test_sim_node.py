@@ -150,6 +150,33 @@ def test_stop_and_reset_services(ros, sim):
     assert ros.wait_for(lambda: np.allclose(probe.q(), q0), timeout=5)
 
 
+def test_a_noisy_tip_sensor_comes_with_the_noise_free_tip_on_true_tip_pose(ros):
+    """tip_noise moves tip_pose by the sensor's error; true_tip_pose is the same sample without it, the tip of
+    the published joints (what demos and benches measure tracking against); without noise there is none."""
+    sigma = 0.00025
+    ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter("tip_noise", value=sigma)]))
+    quiet = ros.add(SimNode(context=ros.context, namespace="quiet"))
+    node = ros.node("truth_probe")
+    got: dict[str, list] = {"tip_pose": [], "true_tip_pose": [], "joint_states": []}
+    for topic, kind in (("tip_pose", PoseStamped), ("true_tip_pose", PoseStamped), ("joint_states", JointState)):
+        node.create_subscription(kind, topic, got[topic].append, 100)
+    assert ros.wait_for(lambda: len(got["true_tip_pose"]) >= 60 and len(got["tip_pose"]) >= 60, timeout=15)
+    assert quiet.count_publishers("/quiet/true_tip_pose") == 0
+    def stamp(m) -> tuple[int, int]:
+        return m.header.stamp.sec, m.header.stamp.nanosec
+
+    def xyz(m) -> np.ndarray:
+        return np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+
+    by_stamp = {stamp(m): m for m in got["true_tip_pose"]}
+    pairs = [(m, by_stamp[stamp(m)]) for m in got["tip_pose"] if stamp(m) in by_stamp]
+    assert len(pairs) >= 50
+    noise = np.array([xyz(a) - xyz(b) for a, b in pairs])
+    assert 0.6 * sigma < noise.std() < 1.5 * sigma and np.abs(noise.mean(axis=0)).max() < 0.5 * sigma
+    q = np.asarray(got["joint_states"][-1].position)  # the sim rests at q0: every true tip is its tip
+    np.testing.assert_allclose(xyz(got["true_tip_pose"][-1]), ConstantCurvature(RIG).tip_position(q), atol=1e-9)
+
+
 def test_fk_node_publishes_the_shape_of_measured_states(ros):
     fk = ros.add(FkNode(context=ros.context, parameter_overrides=[Parameter("model", value="dominant_stiffness")]))
     node = ros.node("hw_probe")

@@ -140,7 +140,9 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
         *(Parameter(k, value=v) for k, v in (policy_params or {}).items())])
     mon = rclpy.create_node("ctr_demo_monitor", context=ctx)
     state: dict = {"tip": None, "target": None, "commands": 0}
-    mon.create_subscription(PoseStamped, "tip_pose", lambda m: state.__setitem__(
+    # tracking error of the true tip: a noisy tip sensor's own error averages 1.6 sigma (0.40 mm at 0.25 mm)
+    tip_topic = "true_tip_pose" if sim.plant.tip_noise > 0 else "tip_pose"
+    mon.create_subscription(PoseStamped, tip_topic, lambda m: state.__setitem__(
         "tip", np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])), 10)
     mon.create_subscription(PointStamped, "target", lambda m: state.__setitem__(
         "target", np.array([m.point.x, m.point.y, m.point.z])), 10)
@@ -153,7 +155,7 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
     retired: list = []  # path nodes done with, destroyed after the executor
     summary: dict = {"policy": policy, "mode": pol.p["mode"], "model": model, "robot": robot,
                      "speed_mm_s": speed * 1e3, "sim_params": dict(sim_params or {}),
-                     "policy_params": dict(policy_params or {})}
+                     "policy_params": dict(policy_params or {}), "error_of": tip_topic}
     try:
         if calibrate:
             summary["calibration"] = _calibrate(ex, mon, pol)
@@ -189,7 +191,8 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
             err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
             results[name] = {"desired": desired, "achieved": achieved, "mean_error_mm": float(err.mean()),
                              "max_error_mm": float(err.max()), "control_rate_hz": rate, "samples": len(err)}
-            say(f"  mean tracking error {err.mean():.3f} mm, max {err.max():.3f} mm over {len(err)} targets; "
+            of = " (true tip)" if tip_topic != "tip_pose" else ""
+            say(f"  mean tracking error{of} {err.mean():.3f} mm, max {err.max():.3f} mm over {len(err)} targets; "
                 f"control rate {rate:.1f} Hz")
             # retired, not destroyed: the EventsExecutor drops a removed node's entities only at its next
             # update, so a timer of a node destroyed now can still fire (InvalidHandle); cancelled, it cannot

@@ -87,7 +87,7 @@ class SimNode(Node):
         self.last_level = OK
         self.last_problem_time = -1e9
 
-        self.shape = ShapePublisher(self, self.model, n_points)
+        self.shape = ShapePublisher(self, self.model, n_points, ground_truth=self.plant.tip_noise > 0)
         self.model.tip_pose(self.q)  # compile the model's kernels (numba) here, not in the first tick
         self.model.backbone(self.q, n_points)
         self.state_pub = self.create_publisher(JointState, "joint_states", 10)
