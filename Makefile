@@ -34,11 +34,14 @@ demo-hardware: $(STAMP)
 
 # Two passes: most tests on TEST_WORKERS pytest-xdist workers (each in a DDS domain of its own, a
 # module's tests on one worker), then the few whose bars are closed-loop tracking or timing at 100 Hz
-# over DDS (marked `serial`) alone, so a test beside them cannot halve their rate.
+# over DDS (marked `serial`) alone, so a test beside them cannot halve their rate. Both passes run;
+# the exit status is non-zero if either failed.
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadscope -m "not serial"
-	$(PY) -m pytest -m serial
+	@rc=0; \
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadscope -m "not serial" || rc=$$?; \
+	$(PY) -m pytest -m serial || rc=$$?; \
+	exit $$rc
 
 # The rig's constant-curvature policy in two stages: ppo.yaml (rig_3tube_ppo, where every rig policy
 # starts), then ppo_precise.yaml from it (rig_3tube_ppo_precise, the shipped default).
