@@ -8,6 +8,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.parameter import Parameter
@@ -39,6 +40,7 @@ def test_sim_node_reports_a_snap_of_its_tubes(ros):
     assert ros.wait_for(lambda: any("snapped" in n for n in notes), timeout=5), notes[-5:]
 
 
+@pytest.mark.serial  # a closed loop over DDS settling for fixed seconds: run alone (pytest.ini)
 def test_policy_node_drives_a_perturbed_cosserat_plant_without_a_snap(ros):
     plant = [Parameter("model", value="cosserat"), Parameter("perturb", value=0.2), Parameter("perturb_seed", value=7)]
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=plant))

@@ -19,6 +19,7 @@ ndicapy = pytest.importorskip("ndicapy")
 RIG = load_robot("rig_3tube")
 
 
+@pytest.mark.serial  # a closed loop over DDS settling for fixed seconds: run alone (pytest.ini)
 def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros, tmp_path):
     from geometry_msgs.msg import PointStamped, PoseStamped
     from rclpy.parameter import Parameter
@@ -52,7 +53,8 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
                 Parameter("tip_input", value=tip_input)]))
             # 30 s: a loaded CI machine once took more than 10 s to hand the second fresh node its inputs
             assert ros.wait_for(lambda: policy.inputs_fresh() and target_pub.get_subscription_count() >= 1, 30.0), \
-                (policy.inputs_fresh(), target_pub.get_subscription_count())
+                ({k: None if getattr(policy, k) is None else round(time.monotonic() - getattr(policy, f"{k}_time"), 2)
+                  for k in ("q", "tip")}, target_pub.get_subscription_count(), len(true_tip))
             msg = PointStamped()
             msg.header.frame_id = "ctr_base"
             msg.point.x, msg.point.y, msg.point.z = map(float, goal)
