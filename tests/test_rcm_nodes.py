@@ -25,7 +25,8 @@ NAMES = R3.joint_names
 
 def test_sim_node_moves_the_base_and_reports_the_tip_in_rcm(ros):
     node = ros.add(SimNode(context=ros.context, parameter_overrides=[
-        Parameter("robot", value="rcm_3tube"), Parameter("max_translation_speed", value=[0.02])]))
+        Parameter("robot", value="rcm_3tube"), Parameter("max_translation_speed", value=[0.02]),
+        Parameter("motion", value="period")]))  # one period per tick: the move below is exactly 100 ticks
     probe = Probe(ros, NAMES)
     assert ros.wait_for(lambda: len(probe.states) > 3 and probe.cmd.get_subscription_count() >= 1)
     time.sleep(0.3)
