@@ -51,10 +51,9 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
             policy = ros.add(PolicyNode(context=ros.context, parameter_overrides=[
                 Parameter("policy", value="dls"), Parameter("stability_guard", value=False),
                 Parameter("tip_input", value=tip_input)]))
-            # 30 s: a loaded CI machine once took more than 10 s to hand the second fresh node its inputs
             assert ros.wait_for(lambda: policy.inputs_fresh() and target_pub.get_subscription_count() >= 1, 30.0), \
                 ({k: None if getattr(policy, k) is None else round(time.monotonic() - getattr(policy, f"{k}_time"), 2)
-                  for k in ("q", "tip")}, target_pub.get_subscription_count(), len(true_tip))
+                  for k in ("q", "tip")}, target_pub.get_subscription_count(), len(true_tip), ros._thread.is_alive())
             msg = PointStamped()
             msg.header.frame_id = "ctr_base"
             msg.point.x, msg.point.y, msg.point.z = map(float, goal)
@@ -62,9 +61,7 @@ def test_policy_node_converges_on_the_true_tip_through_a_slow_noisy_tracker(ros,
             time.sleep(seconds)
             end = time.monotonic()
             errors = [np.linalg.norm(p - goal) for t, p in list(true_tip) if t > end - 1.0]
-            ros.executor.remove_node(policy)  # the next one starts afresh on the same chain
-            ros._nodes.remove(policy)
-            policy.destroy_node()
+            ros.remove(policy)  # the next one starts afresh on the same chain
             return float(np.mean(errors))
 
         assert ros.wait_for(lambda: tracker.monitor._last_frame is not None and len(true_tip) > 10, 15.0)
