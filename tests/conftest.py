@@ -97,31 +97,25 @@ class RosHarness:
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
-    def remove(self, node) -> None:
-        """Take `node` off the executor and destroy it now (its publishers, latched ones too, go with it).
+    def remove(self, *nodes) -> None:
+        """Take `nodes` off the executor and destroy them now (their publishers, latched ones too, go with them).
 
         The spin thread is paused meanwhile: a node destroyed while that thread waits on its handles can
         end the thread with an exception, after which no node added is spun (a fresh policy node in
         test_tracked_loop_dds received no joint_states and no tip_pose for 30 s in two CI runs)."""
         self._pause()
         try:
-            self.executor.remove_node(node)
-            self._nodes.remove(node)
-            node.destroy_node()
+            for n in nodes:
+                self.executor.remove_node(n)
+                self._nodes.remove(n)
+                n.destroy_node()
         finally:
             self._resume()
 
     def remove_all(self) -> None:
         """Destroy every node now: a session is over and what follows is offline (its spinning nodes would
         take the GIL from the main thread's work every few milliseconds: a bag report ran 4x slower)."""
-        self._pause()
-        try:
-            for n in list(self._nodes):
-                self.executor.remove_node(n)
-                self._nodes.remove(n)
-                n.destroy_node()
-        finally:
-            self._resume()
+        self.remove(*self._nodes)
 
     def node(self, name: str):
         """A plain helper node in this context."""
