@@ -219,3 +219,16 @@ def test_a_model_on_one_thread_solves_a_large_batch_as_the_threaded_one_does():
     a, b = threaded.solve(q, n_points=None), single.solve(q, n_points=None)
     np.testing.assert_array_equal(a.position, b.position)
     np.testing.assert_array_equal(a.stability, b.stability)
+
+
+def test_material_frame_is_the_backbone_frame_turned_by_tube_one_s_tip_angle():
+    q = C.sample(RIG, 16, np.random.default_rng(11))
+    sol = Cosserat(RIG).solve(q.reshape(4, 4, -1), n_points=None)
+    M, R, psi = sol.material_rotation, sol.rotation, sol.psi_tip[..., 0]
+    assert M.shape == (4, 4, 3, 3)
+    c, s = np.cos(psi), np.sin(psi)
+    rz = np.zeros((*psi.shape, 3, 3))
+    rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1], rz[..., 2, 2] = c, -s, s, c, 1.0
+    np.testing.assert_allclose(M, R @ rz, atol=1e-14)
+    np.testing.assert_allclose(M @ np.swapaxes(M, -1, -2), np.broadcast_to(np.eye(3), M.shape), atol=1e-9)
+    assert np.allclose(M[..., 2], R[..., 2]) and not np.allclose(M, R)  # the tangent is shared, the rest turns

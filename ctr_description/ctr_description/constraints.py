@@ -14,6 +14,7 @@ may be unbounded), independent of the tubes: feasibility, projection (a clip) an
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numba as nb
@@ -85,28 +86,73 @@ def _parts(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return q[..., :b], q[..., b:b + n], q[..., b + n:]
 
 
+@dataclass(frozen=True)
+class _Limits:
+    """One robot's bounds as read-only arrays, built once (the 100 Hz controllers call project and
+    is_feasible several times a tick; rebuilding the bounds cost more than checking them)."""
+
+    n_base: int
+    lengths: np.ndarray  # (n,)
+    lo: np.ndarray  # tightened exposed-length bounds (n,)
+    hi: np.ndarray
+    dmin: np.ndarray  # tip-difference bounds (n - 1,)
+    dmax: np.ndarray
+    rlo: np.ndarray  # rotation bounds (n,), +-inf where unbounded
+    rhi: np.ndarray
+    blo: np.ndarray  # base bounds (n_base,)
+    bhi: np.ndarray
+
+
+@lru_cache(maxsize=128)
+def _limits(robot: Robot) -> _Limits:
+    arrays = [robot.lengths, *translation_bounds(robot), *_rotation_bounds(robot), *base_bounds(robot)]
+    frozen = []
+    for a in arrays:
+        a = np.array(a, dtype=np.float64)
+        a.setflags(write=False)
+        frozen.append(a)
+    return _Limits(robot.n_base_joints, *frozen)
+
+
+def _rows(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """q (..., n_joints) as float rows (m, n_joints), its last dimension checked."""
+    _parts(robot, q)
+    return np.ascontiguousarray(q, dtype=np.float64).reshape(-1, robot.n_joints)
+
+
+@nb.njit(cache=True)
+def _feasible_rows(q, nb_, lengths, lo, hi, dmin, dmax, rlo, rhi, blo, bhi, tol):  # pragma: no cover - numba
+    """is_feasible of each row of q (m, nb_ + 2n)."""
+    m = q.shape[0]
+    n = lengths.shape[0]
+    out = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        ok = True
+        for j in range(q.shape[1]):
+            if not np.isfinite(q[k, j]):
+                ok = False
+        for j in range(nb_):
+            x = q[k, j]
+            ok = ok and x >= blo[j] - tol and x <= bhi[j] + tol
+        for i in range(n):
+            ell = q[k, nb_ + i] + lengths[i]
+            a = q[k, nb_ + n + i]
+            ok = ok and ell >= lo[i] - tol and ell <= hi[i] + tol and a >= rlo[i] - tol and a <= rhi[i] + tol
+            if i < n - 1:
+                d = ell - (q[k, nb_ + i + 1] + lengths[i + 1])
+                ok = ok and d >= dmin[i] - tol and d <= dmax[i] + tol
+        out[k] = ok
+    return out
+
+
 def is_feasible(robot: Robot, q: np.ndarray, tol: float = FEASIBILITY_TOL) -> np.ndarray | bool:
     """True where q satisfies every joint constraint (within `tol`); NaN/inf is infeasible."""
-    base, beta, alpha = _parts(robot, q)
-    lo, hi, dmin, dmax = translation_bounds(robot)
-    ell = beta + robot.lengths
-    rlo, rhi = _rotation_bounds(robot)
-    blo, bhi = base_bounds(robot)
-    d = ell[..., :-1] - ell[..., 1:]
-    ok = (
-        np.all(np.isfinite(base), axis=-1)
-        & np.all(base >= blo - tol, axis=-1)
-        & np.all(base <= bhi + tol, axis=-1)
-        & np.all(np.isfinite(beta), axis=-1)
-        & np.all(np.isfinite(alpha), axis=-1)
-        & np.all(ell >= lo - tol, axis=-1)
-        & np.all(ell <= hi + tol, axis=-1)
-        & np.all(d >= dmin - tol, axis=-1)
-        & np.all(d <= dmax + tol, axis=-1)
-        & np.all(alpha >= rlo - tol, axis=-1)
-        & np.all(alpha <= rhi + tol, axis=-1)
-    )
-    return bool(ok) if np.ndim(ok) == 0 else ok
+    q = np.asarray(q, dtype=float)
+    rows = _rows(robot, q)
+    b = _limits(robot)
+    ok = _feasible_rows(rows, b.n_base, b.lengths, b.lo, b.hi, b.dmin, b.dmax, b.rlo, b.rhi, b.blo, b.bhi,
+                        float(tol)).reshape(q.shape[:-1])
+    return bool(ok) if ok.ndim == 0 else ok
 
 
 @nb.njit(cache=True)
@@ -175,17 +221,34 @@ def project(robot: Robot, q: np.ndarray, iters: int = 2000) -> np.ndarray:
     raise ValueError.
     """
     q = np.asarray(q, dtype=float)
-    base, beta, alpha = _parts(robot, q)
-    if not np.all(np.isfinite(q)):
+    rows = _rows(robot, q)
+    if not np.isfinite(rows).all():
         raise ValueError("project: q contains NaN or inf; there is no nearest feasible point")
-    lo, hi, dmin, dmax = translation_bounds(robot)
-    shape = beta.shape
-    ell = np.ascontiguousarray((beta + robot.lengths).reshape(-1, robot.n_tubes))
-    ell = _project_ell(ell, lo, hi, dmin, dmax, iters, 1e-15)
-    rlo, rhi = _rotation_bounds(robot)
-    alpha_p = np.clip(alpha, rlo, rhi)
-    base_p = np.clip(base, *base_bounds(robot))
-    return np.concatenate([base_p, ell.reshape(shape) - robot.lengths, alpha_p], axis=-1)
+    b = _limits(robot)
+    out = _project_rows(rows, b.n_base, b.lengths, b.lo, b.hi, b.dmin, b.dmax, b.rlo, b.rhi, b.blo, b.bhi,
+                        iters, 1e-15)
+    return out.reshape(q.shape)
+
+
+@nb.njit(cache=True)
+def _project_rows(q, nb_, lengths, lo, hi, dmin, dmax, rlo, rhi, blo, bhi, iters, tol):  # pragma: no cover
+    """project() of each row of q (m, nb_ + 2n): the base and the rotations clipped to their boxes, the
+    exposed lengths projected onto the chain polytope (_project_ell)."""
+    m = q.shape[0]
+    n = lengths.shape[0]
+    out = np.empty_like(q)
+    ell = np.empty((m, n))
+    for k in range(m):
+        for j in range(nb_):
+            out[k, j] = min(max(q[k, j], blo[j]), bhi[j])
+        for i in range(n):
+            ell[k, i] = q[k, nb_ + i] + lengths[i]
+            out[k, nb_ + n + i] = min(max(q[k, nb_ + n + i], rlo[i]), rhi[i])
+    ell = _project_ell(ell, lo, hi, dmin, dmax, iters, tol)
+    for k in range(m):
+        for i in range(n):
+            out[k, nb_ + i] = ell[k, i] - lengths[i]
+    return out
 
 
 def sample(robot: Robot, n: int | tuple[int, ...], rng: np.random.Generator | None = None) -> np.ndarray:

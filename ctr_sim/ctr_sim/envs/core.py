@@ -276,7 +276,7 @@ class ReachCore:
             return sol
         R, origin = shaft_transform(q[:, :self.nb])  # tip from ctr_base into rcm ([DDPG-IK] eq. 10)
         return replace(sol, position=np.einsum("kij,kj->ki", R, sol.position) + origin,
-                       rotation=R @ sol.rotation, material_rotation=R @ sol.material_rotation)
+                       rotation=R @ sol.rotation)  # material_rotation follows rotation
 
     def forward(self, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
         """Tip positions (k, 3) of configurations q (k, n_joints) of environments idx (default all).

@@ -722,7 +722,6 @@ class CosseratSolution:
 
     position: np.ndarray
     rotation: np.ndarray
-    material_rotation: np.ndarray
     uz0: np.ndarray
     psi0: np.ndarray
     psi_tip: np.ndarray
@@ -737,6 +736,15 @@ class CosseratSolution:
     @property
     def tip_pose(self) -> TipPose:
         return TipPose(self.position, self.rotation)
+
+    @property
+    def material_rotation(self) -> np.ndarray:
+        """Tube 1's material frame at the tip (..., 3, 3): rotation @ Rz(psi_tip[..., 0]), on demand (a
+        controller's many small solves never read it)."""
+        c, s = np.cos(self.psi_tip[..., 0]), np.sin(self.psi_tip[..., 0])
+        R = self.rotation
+        return np.stack([c[..., None] * R[..., 0] + s[..., None] * R[..., 1],
+                         c[..., None] * R[..., 1] - s[..., None] * R[..., 0], R[..., 2]], axis=-1)
 
     @property
     def stable(self) -> np.ndarray:
@@ -835,10 +843,13 @@ class Cosserat(KinematicModel):
     def _guess(self, qf: np.ndarray, initial_guess: np.ndarray | None) -> np.ndarray | None:
         m, n = qf.shape[0], self.n_tubes
         if initial_guess is not None:
-            g = np.broadcast_to(np.asarray(initial_guess, dtype=np.float64), (*qf.shape[:-1], n))
-            if not np.all(np.isfinite(g)):
+            g = initial_guess
+            if not (isinstance(g, np.ndarray) and g.dtype == np.float64 and g.shape == (m, n)
+                    and g.flags.c_contiguous):  # the common case (a batch's own twists) needs no copy
+                g = np.ascontiguousarray(np.broadcast_to(np.asarray(g, dtype=np.float64), (m, n)))
+            if not np.isfinite(g).all():
                 raise ValueError("initial_guess must be finite")
-            return np.ascontiguousarray(g.reshape(m, n))
+            return g
         if m == 1 and self.warm_start and self._last is not None:
             q_last, v_last = self._last
             if np.max(np.abs(qf[0] - q_last)) <= self.warm_radius:
@@ -854,7 +865,7 @@ class Cosserat(KinematicModel):
 
     def _check_q(self, q: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
         qf, lead = self._flat(q)
-        if not np.all(np.isfinite(qf)):
+        if not np.isfinite(qf).all():
             raise ValueError("q must be finite")
         return qf, lead
 
@@ -876,27 +887,23 @@ class Cosserat(KinematicModel):
         if params is None:
             self._remember(qf, v, info)
         beta, alpha = qf[:, :n], qf[:, n:]
-        psi0 = alpha - beta * v
-        c, s = np.cos(psi_tip[:, 0]), np.sin(psi_tip[:, 0])
-        rz = np.zeros((qf.shape[0], 3, 3))
-        rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
         bb = None
         if n_points is not None:
             bb = self._backbone_from(qf, v, n_points, self._row_params(params, qf.shape[0]))
             bb = bb.reshape((*lead, n_points, 3))
+        vec, mat, one = (*lead, n), (*lead, 3, 3), lead
         return CosseratSolution(
             position=pos.reshape((*lead, 3)),
-            rotation=rot.reshape((*lead, 3, 3)),
-            material_rotation=(rot @ rz).reshape((*lead, 3, 3)),
-            uz0=v.reshape((*lead, n)),
-            psi0=psi0.reshape((*lead, n)),
-            psi_tip=psi_tip.reshape((*lead, n)),
-            uz_tip=uz_tip.reshape((*lead, n)),
-            converged=(info[:, 0] == OK).reshape(lead),
-            residual=info[:, 1].reshape(lead),
-            stability=info[:, 2].reshape(lead),
-            evaluations=info[:, 3].astype(np.int64).reshape(lead),
-            followed=(info[:, 4] > 0.5).reshape(lead),
+            rotation=rot.reshape(mat),
+            uz0=v.reshape(vec),
+            psi0=(alpha - beta * v).reshape(vec),
+            psi_tip=psi_tip.reshape(vec),
+            uz_tip=uz_tip.reshape(vec),
+            converged=(info[:, 0] == OK).reshape(one),
+            residual=info[:, 1].reshape(one),
+            stability=info[:, 2].reshape(one),
+            evaluations=info[:, 3].astype(np.int64).reshape(one),
+            followed=(info[:, 4] > 0.5).reshape(one),
             backbone=bb,
         )
 
