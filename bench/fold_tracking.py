@@ -9,7 +9,8 @@ guard (check_path, then slide when held) give each 100 Hz command; the targets a
 after --settle s at its first point. For each value of the refinement's `raise_stability` (the
 stability measure under which it also moves up the measure's gradient in the Jacobian's null space;
 0: off) it prints the mean / max error along the path (|target - tip| at each tick), the least
-stability measure, the guard's limited ticks, the longest controller tick and the snaps, and writes a
+stability measure, the guard's limited ticks, the controller's and guard's time per tick along the path
+(mean / p99) and the longest tick (a plan, before the path), and the snaps, and writes a
 PNG of error and stability against time (--png).
 Run: OMP_NUM_THREADS=1 .venv/bin/python bench/fold_tracking.py [--paths circle,line] [--raise-stability 0,3]
 [--null-step 0.5] [--png runs/fold_tracking.png]
@@ -75,7 +76,8 @@ def run(path_name: str, raise_stability: float, settle: float, hold: float, null
             "mean_mm": 1e3 * a[on, 1].mean(), "max_mm": 1e3 * a[on, 1].max(),
             "last_mm": 1e3 * a[on & (a[:, 0] > duration - 1.5), 1].mean(),
             "min_stability": float(np.nanmin(a[on, 2])), "limited": int(a[on, 3].sum()),
-            "longest_ms": 1e3 * a[:, 4].max(), "snaps": snaps}
+            "longest_ms": 1e3 * a[:, 4].max(), "tick_ms": 1e3 * a[on, 4].mean(),
+            "tick_p99_ms": 1e3 * np.percentile(a[on, 4], 99), "snaps": snaps}
 
 
 def main() -> int:
@@ -91,12 +93,14 @@ def main() -> int:
     values = [float(v) for v in args.raise_stability.split(",")]
     results = {}
     print("| path | raise_stability | mean (mm) | max (mm) | last 1.5 s (mm) | least stability | guard-limited "
-          "ticks | longest tick (ms) | snaps |\n|---|---|---|---|---|---|---|---|---|", flush=True)
+          "ticks | tick mean / p99 on the path (ms) | longest tick (ms) | snaps |\n"
+          "|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for p in paths:
         for v in values:
             r = results[(p, v)] = run(p, v, args.settle, args.hold, args.null_step)
             print(f"| {p} | {v:g} | {r['mean_mm']:.3f} | {r['max_mm']:.3f} | {r['last_mm']:.3f} | "
-                  f"{r['min_stability']:.2f} | {r['limited']} | {r['longest_ms']:.0f} | {r['snaps']} |", flush=True)
+                  f"{r['min_stability']:.2f} | {r['limited']} | {r['tick_ms']:.2f} / {r['tick_p99_ms']:.2f} | "
+                  f"{r['longest_ms']:.0f} | {r['snaps']} |", flush=True)
     import matplotlib
 
     matplotlib.use("Agg")
