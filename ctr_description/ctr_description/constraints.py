@@ -76,16 +76,6 @@ def base_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def _parts(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(base, beta, alpha) views of q (..., n_joints); base is (..., 0) without a base."""
-    q = np.asarray(q, dtype=float)
-    if q.ndim == 0 or q.shape[-1] != robot.n_joints:
-        what = f"4 base joints + 2 x {robot.n_tubes} tubes" if robot.has_base else f"2 x {robot.n_tubes} tubes"
-        raise ValueError(f"q must have last dimension {robot.n_joints} ({what}), got {q.shape}")
-    b, n = robot.n_base_joints, robot.n_tubes
-    return q[..., :b], q[..., b:b + n], q[..., b + n:]
-
-
 @dataclass(frozen=True)
 class _Limits:
     """One robot's bounds as read-only arrays, built once (the 100 Hz controllers call project and
@@ -115,9 +105,12 @@ def _limits(robot: Robot) -> _Limits:
 
 
 def _rows(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """q (..., n_joints) as float rows (m, n_joints), its last dimension checked."""
-    _parts(robot, q)
-    return np.ascontiguousarray(q, dtype=np.float64).reshape(-1, robot.n_joints)
+    """q (..., n_joints), a float array, as rows (m, n_joints); ValueError unless its last dimension is the
+    robot's joints."""
+    if q.ndim == 0 or q.shape[-1] != robot.n_joints:
+        what = f"4 base joints + 2 x {robot.n_tubes} tubes" if robot.has_base else f"2 x {robot.n_tubes} tubes"
+        raise ValueError(f"q must have last dimension {robot.n_joints} ({what}), got {q.shape}")
+    return np.ascontiguousarray(q).reshape(-1, robot.n_joints)
 
 
 @nb.njit(cache=True)
