@@ -64,6 +64,9 @@ class Monitor:
         self.target_times: list[float] = []  # when each target and each command arrived here (monotonic)
         self.command_times: list[float] = []
         self.diag: dict[str, dict[str, str]] = {}
+        # (arrival time, target, the newest tip then) at each new target: sampled in the callback, so that the
+        # monitor never polls (polling every 2 ms took a third of a core from the nodes it measures)
+        self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
         n = self.node
         n.create_subscription(PoseStamped, tip_topic, self._on_tip, 10)
         n.create_subscription(PointStamped, "target", self._on_target, 100)
@@ -77,9 +80,13 @@ class Monitor:
         self.tip = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
 
     def _on_target(self, m) -> None:
-        self.target = np.array([m.point.x, m.point.y, m.point.z])
+        target = np.array([m.point.x, m.point.y, m.point.z])
+        now = time.monotonic()
+        if self.tip is not None and (self.target is None or not np.array_equal(target, self.target)):
+            self.samples.append((now, target, self.tip.copy()))
+        self.target = target
         self.target_count += 1
-        self.target_times.append(time.monotonic())
+        self.target_times.append(now)
 
     def _on_command(self, _m) -> None:
         self.commands += 1
@@ -90,9 +97,10 @@ class Monitor:
             self.diag[st.name.split(":")[0]] = {kv.key: kv.value for kv in st.values}
 
     def spin(self, seconds: float) -> None:
+        """Handle callbacks for `seconds` (each spin_once returns after one callback, or at the timeout)."""
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.002)
+        while (left := end - time.monotonic()) > 0.0:
+            self.ex.spin_once(timeout_sec=min(left, 0.05))
 
     def send(self, point: np.ndarray) -> None:
         self.msg.header.stamp = self.node.get_clock().now().to_msg()
@@ -116,33 +124,34 @@ def reach(mon: Monitor, point: np.ndarray, timeout: float, tolerance: float = 1e
 
 
 def follow(mon: Monitor, proc: subprocess.Popen, duration: float, start: np.ndarray) -> dict:
-    """Sample the tracking error at each new target of a path that moves away from `start`, for its duration."""
-    desired, achieved, stamps = [], [], []
-    t_start = c0 = None
+    """The tracking error at each new target of a path that moves away from `start`, for its duration: the
+    target against the newest measured tip when it arrived (Monitor.samples)."""
     deadline = time.monotonic() + duration + 30.0
+    t_start = None
+    first = len(mon.samples)
     while time.monotonic() < deadline:
-        mon.spin(0.002)
+        mon.spin(0.02)
         if proc.poll() is not None:
             raise RuntimeError(f"path_node exited with {proc.returncode}")
-        if mon.target is None or mon.tip is None:
-            continue
         if t_start is None:
-            if np.linalg.norm(mon.target - start) < 1e-9:
+            moved = [t for t, target, _ in mon.samples[first:] if np.linalg.norm(target - start) >= 1e-9]
+            if not moved:
                 continue  # the path node still holds the first point (start_delay)
-            t_start, c0 = time.monotonic(), mon.commands
+            t_start = moved[0]
         if time.monotonic() - t_start > duration:
             break
-        if not desired or not np.array_equal(desired[-1], mon.target):
-            desired.append(mon.target.copy())
-            achieved.append(mon.tip.copy())
-            stamps.append(time.monotonic() - t_start)
     if t_start is None:
         raise RuntimeError("the path never started")
-    err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
-    rate = (mon.commands - c0) / max(time.monotonic() - t_start, 1e-9)
-    trace = np.column_stack([stamps, np.array(desired) * 1e3, np.array(achieved) * 1e3, err])
+    t_end = time.monotonic()
+    rows = [(t, target, tip) for t, target, tip in mon.samples[first:] if t_start <= t <= t_start + duration]
+    stamps = np.array([t - t_start for t, _, _ in rows])
+    desired, achieved = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
+    err = np.linalg.norm(desired - achieved, axis=1) * 1e3
+    sent = np.array(mon.command_times)
+    rate = np.count_nonzero((sent >= t_start) & (sent <= t_end)) / max(t_end - t_start, 1e-9)
+    trace = np.column_stack([stamps, desired * 1e3, achieved * 1e3, err])
     return {"mean_error_mm": float(err.mean()), "max_error_mm": float(err.max()), "samples": len(err),
-            "control_rate_hz": rate, "next_command_ms": next_command(mon, t_start, time.monotonic()), "trace": trace}
+            "control_rate_hz": rate, "next_command_ms": next_command(mon, t_start, t_end), "trace": trace}
 
 
 def next_command(mon: Monitor, t0: float, t1: float) -> np.ndarray:
