@@ -37,11 +37,15 @@ class Path3D:
         if not self.speed > 0:
             raise PathError(f"{self.name}: speed must be > 0 m/s, got {self.speed}")
         object.__setattr__(self, "points", pts)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        cum.setflags(write=False)
+        object.__setattr__(self, "_cumulative", cum)  # once: at() runs at 100 Hz in path_node and the demo
 
     @property
     def cumulative(self) -> np.ndarray:
-        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
-        return np.concatenate([[0.0], np.cumsum(seg)])
+        """Arc length (k,) from the first point to each point (m)."""
+        return self._cumulative
 
     @property
     def length(self) -> float:
