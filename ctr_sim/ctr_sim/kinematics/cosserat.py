@@ -891,19 +891,19 @@ class Cosserat(KinematicModel):
         if n_points is not None:
             bb = self._backbone_from(qf, v, n_points, self._row_params(params, qf.shape[0]))
             bb = bb.reshape((*lead, n_points, 3))
-        vec, mat, one = (*lead, n), (*lead, 3, 3), lead
+        vec = (*lead, n)
         return CosseratSolution(
             position=pos.reshape((*lead, 3)),
-            rotation=rot.reshape(mat),
+            rotation=rot.reshape((*lead, 3, 3)),
             uz0=v.reshape(vec),
             psi0=(alpha - beta * v).reshape(vec),
             psi_tip=psi_tip.reshape(vec),
             uz_tip=uz_tip.reshape(vec),
-            converged=(info[:, 0] == OK).reshape(one),
-            residual=info[:, 1].reshape(one),
-            stability=info[:, 2].reshape(one),
-            evaluations=info[:, 3].astype(np.int64).reshape(one),
-            followed=(info[:, 4] > 0.5).reshape(one),
+            converged=(info[:, 0] == OK).reshape(lead),
+            residual=info[:, 1].reshape(lead),
+            stability=info[:, 2].reshape(lead),
+            evaluations=info[:, 3].astype(np.int64).reshape(lead),
+            followed=(info[:, 4] > 0.5).reshape(lead),
             backbone=bb,
         )
 
