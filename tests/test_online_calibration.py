@@ -12,7 +12,7 @@ from ctr_description import load_robot
 from ctr_description.constraints import is_feasible, sample
 from ctr_policy.control_state import ControlLimits, ControlState
 from ctr_policy.controllers import Controller, FeedbackDLSController, GuardedController
-from ctr_policy.online_calibration import CalibratingController, OnlineCalibration
+from ctr_policy.online_calibration import CalibratingController, OnlineCalibration, continue_branch
 from ctr_sim.kinematics import Cosserat
 from ctr_sim.plant import perturbed_robot
 from ctr_sim.stability_guard import StabilityGuard
@@ -132,3 +132,21 @@ def test_a_rebased_guard_keeps_each_row_on_its_branch():
     first = ctrl._guard
     ctrl.delta(ControlState(q, np.zeros((1, 3)), np.zeros((1, 3))), Cosserat(PLANT), ControlLimits(RIG, STEP))
     assert ctrl._guard is not first and ctrl._guard.robot is PLANT
+
+
+def test_refitted_tubes_start_on_the_branch_the_tubes_are_on_not_where_a_cold_solve_lands():
+    # where seed 0's calibration sweep on plant 1002 ends: two equilibria 10.6 mm apart; the plant, moved
+    # there through the sweep, is on u_z(0) = -3.4 m^-1, a cold solve takes -20.8
+    tubes = perturbed_robot(RIG, 1002, 0.2)
+    q = np.array([-0.28687, -0.12270, -0.06951, 5.57291, 4.27918, 4.69587])
+    described = Cosserat(tubes)
+    on = described.solve(q[None], initial_guess=np.array([[-3.4, 1.0, 0.0]]), n_points=None)
+    assert on.converged[0] and on.uz0[0, 0] == pytest.approx(-3.37, abs=0.05)
+    for refit in (tubes, perturbed_robot(tubes, 7, 0.02)):
+        cold = Cosserat(refit).solve(q[None], n_points=None)
+        assert np.linalg.norm(cold.position[0] - on.position[0]) > 5e-3  # the premise: a cold start jumps
+        model = Cosserat(refit)
+        continue_branch(model, described, q)
+        tip = model.tip_position(q[None])[0]
+        assert np.linalg.norm(tip - on.position[0]) < 1e-3  # the same branch, moved a little by the refit
+        assert model.solve(q[None], n_points=None).uz0[0, 0] == pytest.approx(-3.37, abs=0.1)

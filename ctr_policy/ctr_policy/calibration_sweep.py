@@ -237,22 +237,33 @@ def run_commands(robot: Robot, plan: SweepPlan, step: np.ndarray, max_commands: 
     return np.array(out).reshape(-1, robot.n_joints)
 
 
+def sweep_commands(robot: Robot, step: np.ndarray, poses: int = 20, max_relative: float = 1.5,
+                   seed: int = 0) -> tuple[SweepPlan, np.ndarray]:
+    """The sweep planned from `robot`'s home pose (plan_sweep) and the commands (m, n_joints) that run it."""
+    start = constraints.project(robot, robot.home_configuration)
+    plan = plan_sweep(robot, start, step, poses, max_relative, seed=seed)
+    return plan, run_commands(robot, plan, step)
+
+
 def calibrate_by_sweep(robot: Robot, model: str, plant_robot: Robot, plant_model: str, step: np.ndarray,
                        poses: int = 20, tip_noise: float = 0.0, joint_noise: np.ndarray | None = None,
-                       seed: int = 0) -> tuple[Robot | None, dict]:
+                       seed: int = 0, max_relative: float = 1.5) -> tuple[Robot | None, dict]:
     """A calibration sweep planned on `robot` and run on a simulated plant (its tubes `plant_robot`,
     solved with `plant_model`, its tip and joints read with Gaussian noise), then the tubes fitted to
-    what was measured (OnlineCalibration). Returns the fitted robot (None: the fit was not better than
-    the description by OnlineCalibration.min_gain, or failed) and a report of the sweep and the fit."""
+    what was measured (OnlineCalibration); max_relative as plan_sweep's. Returns the fitted robot (None:
+    the fit was not better than the description by OnlineCalibration.min_gain, or failed) and a report
+    of the sweep and the fit."""
     from ctr_sim.kinematics import make_model
 
     from .online_calibration import OnlineCalibration
 
-    start = constraints.project(robot, robot.home_configuration)
-    plan = plan_sweep(robot, start, step, poses, seed=seed)
-    commands = run_commands(robot, plan, step)
+    plan, commands = sweep_commands(robot, step, poses, max_relative, seed)
     rng = np.random.default_rng(seed + 1)
-    tips = make_model(plant_model, plant_robot).tip_position(commands) + rng.normal(0.0, tip_noise, (len(commands), 3))
+    plant = make_model(plant_model, plant_robot)
+    # one command after another, as the tubes move: a batch would solve each pose cold, and where the tubes
+    # have two equilibria (the end of seed 0's sweep on plant 1002) take another than the one they are on
+    tips = np.array([plant.tip_position(c[None])[0] for c in commands]).reshape(-1, 3)
+    tips = tips + rng.normal(0.0, tip_noise, (len(commands), 3))
     q_read = commands + (0.0 if joint_noise is None else rng.normal(0.0, 1.0, commands.shape) * joint_noise)
     cal = OnlineCalibration(robot, model, seed=seed)
     cal.add(q_read, tips)

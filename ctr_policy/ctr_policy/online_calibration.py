@@ -261,6 +261,21 @@ class CalibratedController(Controller):
         self.inner.reset()
 
 
+def continue_branch(new: KinematicModel, old: KinematicModel, q: np.ndarray) -> None:
+    """Start `new` (refitted tubes) on the equilibrium nearest the one `old` follows at joints q (n_joints,):
+    Newton from old's base twists, as StabilityGuard.rebased does for the guard. Where the tubes have two
+    equilibria at q, a cold first solve of the new model can take another one than the tubes are on (where
+    a calibration sweep on plant 1002 ends, the plant followed u_z(0) = -3.4 m⁻¹ there; a cold solve of it
+    gives -20.8), and its predictions and folds would be another branch's. A no-op for models without
+    branches."""
+    if not (hasattr(new, "solve") and hasattr(old, "solve") and getattr(new, "warm_start", False)):
+        return
+    q = np.asarray(q, dtype=float)[None]
+    twist = old.solve(q, n_points=None)
+    if bool(twist.converged[0]):
+        new.solve(q, initial_guess=twist.uz0, n_points=None)  # remembered: new's next single solve starts here
+
+
 @dataclass
 class Adoption:
     """A fit to control on: the model of the fitted tubes, its Cosserat workspace (None on other models:

@@ -500,10 +500,15 @@ class PolicyNode(Node):
 
     def adopt(self, fit) -> None:
         """Control on fitted tubes (an online calibration's Adoption; None: nothing new): the model, the
-        controller's plans, the tip input's model and the guard's branch all move to them."""
+        controller's plans, the tip input's model and the guard all move to them, on the branch the old
+        model followed."""
         if fit is None:
             return
-        self.tracker.model = fit.model
+        from .online_calibration import continue_branch
+
+        described, self.tracker.model = self.tracker.model, fit.model
+        if self.q is not None:  # on the branch the tubes are on, not where a cold solve of the new tubes lands
+            continue_branch(fit.model, described, self.q)
         self.tracker.controller.recalibrated(fit.table)
         self.tip_input.predict = fit.model.tip_position
         self.tip_input.reset()
