@@ -34,6 +34,9 @@ from .controllers import Controller
 ONLINE_GROUPS = ("precurvature", "curved_length", "stiffness_ratio")
 ALIGNED = 1.0  # rad: relative rotations of the tubes up to which they have one equilibrium (see fit)
 MIN_ALIGNED = 16  # samples the first stage of a fit takes at least (the least wound ones)
+# m: a sample the first stage's tubes place this far from its measured tip is on another equilibrium than
+# the one a cold solve finds (or the tubes snapped), and the second stage leaves it out (see fit)
+OTHER_BRANCH = 3e-3
 
 
 @dataclass
@@ -119,9 +122,14 @@ class OnlineCalibration:
         1003: held-out median errors 0.7-1.9 mm from four starts). Near-aligned tubes have one
         equilibrium that moves smoothly with the parameters, so the fit on those samples first
         (relative rotations within ALIGNED; at least MIN_ALIGNED of the least wound) finds the
-        basin (the same plants: 0.000 mm from 9 to 32 such poses), and the robust fit on every
-        sample goes on from there. A seeded `holdout` share of the samples is held out from both
-        (the result's `test`).
+        basin (the same plants: 0.000 mm from 9 to 32 such poses), and the robust fit on the
+        samples goes on from there. It leaves out those the first stage's tubes place more than
+        OTHER_BRANCH from their tips: the tubes were on another equilibrium there than the one the
+        fit's cold solves find (they follow their branch as they move). Two such poses of 346, at the
+        end of a sweep on plant 1002, were enough for the fit to explain one of them by moving a fold:
+        its stability measure 1.06 where the plant's is 0.39, at the 3.1 rad the demo circle winds
+        tubes 2 and 3 to, and the circle snapped there. A seeded `holdout` share of the samples is
+        held out from both stages (the result's `test`).
         """
         n = self.n_samples
         s = Samples(self._q.copy(), self._tip.copy(), np.arange(n), np.zeros(n))
@@ -132,10 +140,15 @@ class OnlineCalibration:
             aligned = train.subset(np.isin(np.arange(len(rel)), np.argsort(rel, kind="stable")[:k]))
             kw = {"loss": "soft_l1", "f_scale": self.f_scale * 1e3, "holdout": 0.0, "seed": seed}  # residuals in mm
             r1 = calibrate(self.robot, aligned, self.model, self.groups, starts=self.starts, **kw)
-            r = calibrate(r1.robot, train, self.model, self.groups, **kw)
+            off = np.linalg.norm(make_model(self.model, r1.robot).tip_position(train.q) - train.tip, axis=1)
+            same = off <= OTHER_BRANCH
+            if np.count_nonzero(same) < k:  # most wound poses are off: the first stage is no guide
+                same[:] = True
+            r = calibrate(r1.robot, train.subset(same), self.model, self.groups, **kw)
         except CalibrationError as exc:
             return None, str(exc)
-        msg = f"{k} aligned poses: {r1.message}; all {len(train.q)}: {r.message}"
+        msg = (f"{k} aligned poses: {r1.message}; all {len(train.q)}"
+               + (f" but {np.count_nonzero(~same)} on another branch" if not same.all() else "") + f": {r.message}")
         return replace(r, nominal=self.robot, test=test), msg
 
     def worth_adopting(self, r: Result, current: Robot | None = None) -> bool:
