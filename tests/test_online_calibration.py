@@ -10,6 +10,7 @@ import pytest
 
 from ctr_description import load_robot
 from ctr_description.constraints import is_feasible, sample
+from ctr_policy.calibration_sweep import sweep_commands
 from ctr_policy.control_state import ControlLimits, ControlState
 from ctr_policy.controllers import Controller, FeedbackDLSController, GuardedController
 from ctr_policy.online_calibration import CalibratingController, OnlineCalibration, continue_branch
@@ -150,3 +151,25 @@ def test_refitted_tubes_start_on_the_branch_the_tubes_are_on_not_where_a_cold_so
         tip = model.tip_position(q[None])[0]
         assert np.linalg.norm(tip - on.position[0]) < 1e-3  # the same branch, moved a little by the refit
         assert model.solve(q[None], n_points=None).uz0[0, 0] == pytest.approx(-3.37, abs=0.1)
+
+
+def test_samples_on_another_branch_than_the_fit_finds_are_left_out_and_the_folds_stay_the_plants():
+    # seed 0's sweep on plant 1002 ends where the tubes have two equilibria: the plant, following its
+    # branch, is 10.6 mm from where a cold solve puts it. Kept, those samples moved the fitted fold
+    # (held-out median 0.061 mm, stability 1.06 where the plant's is 0.39); left out, the fit is exact
+    tubes = perturbed_robot(RIG, 1002, 0.2)
+    _, commands = sweep_commands(RIG, STEP, 20, 1.5, 0)
+    plant = Cosserat(tubes)
+    tips = np.array([plant.tip_position(c[None])[0] for c in commands])
+    cold = Cosserat(tubes, warm_start=False).tip_position(commands)
+    assert np.count_nonzero(np.linalg.norm(tips - cold, axis=1) > 5e-3) >= 1  # the premise
+    cal = OnlineCalibration(RIG, "cosserat", seed=0)
+    cal.add(commands, tips)
+    r, msg = cal.fit(seed=0)
+    assert r is not None and "on another branch" in msg, msg
+    assert cal.median_error(r.robot, r.test) < 1e-5
+    # wound tubes, where the folds are: the fitted stability measure is the plant's
+    q = np.array([-0.286, -0.12, -0.056, 7.6, 6.9, 3.89])
+    fitted, truth = (Cosserat(t).solve(q[None], initial_guess=plant.solve(q[None], n_points=None).uz0,
+                                       n_points=None) for t in (r.robot, tubes))
+    assert fitted.stability[0] == pytest.approx(truth.stability[0], abs=0.05)
