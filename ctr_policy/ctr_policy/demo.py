@@ -87,8 +87,17 @@ def _calibrate(ex, mon, pol, timeout: float = 180.0) -> dict:
     if not future.result().success:
         raise RuntimeError(f"calibrate refused: {future.result().message}")
     mon.destroy_client(client)
-    return {"seconds": time.monotonic() - t0, "outcome": pol.calibration_outcome,
-            "fitted": pol.calibration.current is not None, "poses": pol.calibration.cal.n_samples}
+    out = {"seconds": time.monotonic() - t0, "outcome": pol.calibration_outcome,
+           "fitted": pol.calibration.current is not None, "poses": pol.calibration.cal.n_samples}
+    if pol.calibration.reports:  # the fit's figures and, where adopted, the tubes (to rerun it offline)
+        r = pol.calibration.reports[-1]
+        out.update(median_nominal_mm=r.median_nominal * 1e3, median_fitted_mm=r.median_calibrated * 1e3,
+                   fit_message=r.message)
+    if pol.calibration.current is not None:
+        out["tubes"] = [{"precurvature": t.precurvature, "curved_length": t.curved_length,
+                         "youngs_modulus": t.youngs_modulus, "shear_modulus": t.shear_modulus}
+                        for t in pol.calibration.current.tubes]
+    return out
 
 
 DEMO_MODELS = ("constant_curvature", "cosserat")  # plants the demo's paths are placed for
@@ -173,7 +182,7 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
             say(f"ctr-demo: {name}: {path.length * 1e3:.1f} mm at {speed * 1e3:g} mm/s "
                 f"(start reached in {t_reach:.1f} s)")
             desired, achieved = [], []
-            c0, t_start = None, None
+            c0, t_start, limited0 = None, None, pol.limited_commands
             end = time.monotonic() + settle + path_node.path.duration + 30.0
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.002)
@@ -190,7 +199,8 @@ def run(policy: str = "shipped", mode: str = "auto", paths: tuple[str, ...] = ("
             rate = (state["commands"] - c0) / max(time.monotonic() - t_start, 1e-9) if c0 is not None else 0.0
             err = np.linalg.norm(np.array(desired) - np.array(achieved), axis=1) * 1e3
             results[name] = {"desired": desired, "achieved": achieved, "mean_error_mm": float(err.mean()),
-                             "max_error_mm": float(err.max()), "control_rate_hz": rate, "samples": len(err)}
+                             "max_error_mm": float(err.max()), "control_rate_hz": rate, "samples": len(err),
+                             "guard_limited": pol.limited_commands - limited0}
             of = " (true tip)" if tip_topic != "tip_pose" else ""
             say(f"  mean tracking error{of} {err.mean():.3f} mm, max {err.max():.3f} mm over {len(err)} targets; "
                 f"control rate {rate:.1f} Hz")
