@@ -37,6 +37,7 @@ MIN_ALIGNED = 16  # samples the first stage of a fit takes at least (the least w
 # m: a sample the first stage's tubes place this far from its measured tip is on another equilibrium than
 # the one a cold solve finds (or the tubes snapped), and the second stage leaves it out (see fit)
 OTHER_BRANCH = 3e-3
+BRANCHING_MODELS = ("cosserat",)  # models with several equilibria at one q (the others: one tip per q)
 
 
 @dataclass
@@ -123,7 +124,8 @@ class OnlineCalibration:
         equilibrium that moves smoothly with the parameters, so the fit on those samples first
         (relative rotations within ALIGNED; at least MIN_ALIGNED of the least wound) finds the
         basin (the same plants: 0.000 mm from 9 to 32 such poses), and the robust fit on the
-        samples goes on from there. It leaves out those the first stage's tubes place more than
+        samples goes on from there. On a model with several equilibria at one q (BRANCHING_MODELS:
+        Cosserat) it leaves out the samples the first stage's tubes place more than
         OTHER_BRANCH from their tips: the tubes were on another equilibrium there than the one the
         fit's cold solves find (they follow their branch as they move). Two such poses of 346, at the
         end of a sweep on plant 1002, were enough for the fit to explain one of them by moving a fold:
@@ -140,10 +142,11 @@ class OnlineCalibration:
             aligned = train.subset(np.isin(np.arange(len(rel)), np.argsort(rel, kind="stable")[:k]))
             kw = {"loss": "soft_l1", "f_scale": self.f_scale * 1e3, "holdout": 0.0, "seed": seed}  # residuals in mm
             r1 = calibrate(self.robot, aligned, self.model, self.groups, starts=self.starts, **kw)
-            off = np.linalg.norm(make_model(self.model, r1.robot).tip_position(train.q) - train.tip, axis=1)
-            same = off <= OTHER_BRANCH
-            if np.count_nonzero(same) < k:  # most wound poses are off: the first stage is no guide
-                same[:] = True
+            same = np.ones(len(train.q), dtype=bool)
+            if self.model in BRANCHING_MODELS:
+                off = np.linalg.norm(make_model(self.model, r1.robot).tip_position(train.q) - train.tip, axis=1)
+                if np.count_nonzero(off <= OTHER_BRANCH) >= k:  # else most wound poses are off: no guide
+                    same = off <= OTHER_BRANCH
             r = calibrate(r1.robot, train.subset(same), self.model, self.groups, **kw)
         except CalibrationError as exc:
             return None, str(exc)
