@@ -67,10 +67,10 @@ def calibrated(robot: Robot, plant: Plant, step: np.ndarray, poses: int, max_rel
     the tips read with the plant's noise)."""
     from ctr_policy.calibration_sweep import calibrate_by_sweep, sweep_commands
 
+    sweep = sweep_commands(robot, step, poses, max_relative, seed)
     fitted, report = calibrate_by_sweep(robot, "cosserat", plant.robot, "cosserat", step, poses, plant.tip_noise,
-                                        seed=seed, max_relative=max_relative)
-    commands = sweep_commands(robot, step, poses, max_relative, seed)[1]
-    return Plant(plant.robot, plant.tip_noise, plant.noise_seed, fitted, commands), report
+                                        seed=seed, sweep=sweep)
+    return Plant(plant.robot, plant.tip_noise, plant.noise_seed, fitted, sweep[1]), report
 
 
 def run(path_name: str, raise_stability: float, settle: float, hold: float, null_step: float | None = None,

@@ -247,17 +247,19 @@ def sweep_commands(robot: Robot, step: np.ndarray, poses: int = 20, max_relative
 
 def calibrate_by_sweep(robot: Robot, model: str, plant_robot: Robot, plant_model: str, step: np.ndarray,
                        poses: int = 20, tip_noise: float = 0.0, joint_noise: np.ndarray | None = None,
-                       seed: int = 0, max_relative: float = 1.5) -> tuple[Robot | None, dict]:
+                       seed: int = 0, max_relative: float = 1.5,
+                       sweep: tuple[SweepPlan, np.ndarray] | None = None) -> tuple[Robot | None, dict]:
     """A calibration sweep planned on `robot` and run on a simulated plant (its tubes `plant_robot`,
     solved with `plant_model`, its tip and joints read with Gaussian noise), then the tubes fitted to
-    what was measured (OnlineCalibration); max_relative as plan_sweep's. Returns the fitted robot (None:
+    what was measured (OnlineCalibration); max_relative as plan_sweep's; sweep: sweep_commands' plan and
+    commands where the caller has them (None: planned here). Returns the fitted robot (None:
     the fit was not better than the description by OnlineCalibration.min_gain, or failed) and a report
     of the sweep and the fit."""
     from ctr_sim.kinematics import make_model
 
     from .online_calibration import OnlineCalibration
 
-    plan, commands = sweep_commands(robot, step, poses, max_relative, seed)
+    plan, commands = sweep_commands(robot, step, poses, max_relative, seed) if sweep is None else sweep
     rng = np.random.default_rng(seed + 1)
     plant = make_model(plant_model, plant_robot)
     # one command after another, as the tubes move: a batch would solve each pose cold, and where the tubes
